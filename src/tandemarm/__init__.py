@@ -1,0 +1,14 @@
+"""tandemarm: a tandem ducted-fan aerial manipulator, modelled, identified, controlled, simulated.
+
+Importing the package enables JAX's float64 mode: every computation in the
+simulation loop runs in double precision (see docs/model.md).
+"""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from tandemarm.params import Params, ParameterError, load_params  # noqa: E402
+
+__all__ = ["ParameterError", "Params", "__version__", "load_params"]
+__version__ = "0.1.0"

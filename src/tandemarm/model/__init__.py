@@ -1,0 +1,1 @@
+"""The nonlinear plant: multibody dynamics, ducted fans, vanes, and their composition."""

@@ -1,0 +1,174 @@
+"""The whole nonlinear plant ẋ = f(params, x, u, env) (paper eqs 1–15).
+
+State x (18), SI units, earth frame NED, body frame x forward / y right / z down:
+
+    x[0:3]   p_b = [x y z]      vehicle CG position in the earth frame [m]
+    x[3:6]   Φ_b = [φ θ ψ]      ZYX Euler angles [rad]
+    x[6:9]   v_b = [u v w]      body-frame velocity of the CG [m/s]
+    x[9:12]  ω_b = [p q r]      body rates [rad/s]
+    x[12:15] q                  joint angles [rad]
+    x[15:18] q̇                  joint rates [rad/s]
+
+Input u (7): u[0:4] = u_b = [u_alt u_rol u_pit u_yaw] (normalised, eq. 16; the mixer maps it
+to rotor speeds and vane angles), u[4:7] = joint torques [N m] (``joint_mode="torque"``) or
+prescribed joint accelerations [rad/s²] (``joint_mode="prescribed"``, position servos).
+
+``env`` carries the wind (earth frame, [m/s]) and the grasped payload [kg].
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax import Array
+
+from tandemarm.model import multibody as mb
+from tandemarm.model.ducted_fan import SPIN, ducted_fan
+from tandemarm.model.rotations import euler_rate_matrix, euler_to_rotation
+from tandemarm.model.vanes import vane_force
+from tandemarm.params import Params
+
+__all__ = [
+    "Aero",
+    "Env",
+    "JOINT_MODES",
+    "N_INPUT",
+    "N_STATE",
+    "STATE_NAMES",
+    "aero_wrench",
+    "hover_state",
+    "mixer",
+    "plant",
+    "plant_details",
+]
+
+N_STATE = 18
+N_INPUT = 7
+STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r",
+               "q1", "q2", "q3", "q1dot", "q2dot", "q3dot")
+JOINT_MODES = ("torque", "prescribed")
+
+
+class Env(NamedTuple):
+    """Exogenous conditions: wind velocity in the earth frame [m/s], payload mass [kg]."""
+
+    wind: Array
+    payload: Array
+
+    @staticmethod
+    def calm(payload: float = 0.0) -> Env:
+        """No wind, the given payload [kg]."""
+        return Env(jnp.zeros(3), jnp.asarray(payload, dtype=float))
+
+
+class Aero(NamedTuple):
+    """Aerodynamic breakdown at a state (body axes)."""
+
+    wrench: Array  # (6,) total force [N] and moment about the CG [N m], gravity excluded
+    omega: Array  # (4,) rotor speeds [rad/s]: front upper, front lower, rear upper, rear lower
+    delta: Array  # (2,) vane deflections [rad]: front, rear
+    thrust: Array  # (2,) duct thrusts [N]
+    torque: Array  # (4,) rotor drag torques [N m]
+    power: Array  # shaft power of the four rotors [W]
+    residual: Array  # (2, 3) momentum-equation residuals of each duct
+
+
+def mixer(params: Params, ub: Array) -> tuple[Array, Array]:
+    """Map u_b = [u_alt u_rol u_pit u_yaw] to rotor speeds (4,) [rad/s] and vanes (2,) [rad].
+
+    Ω = Ω_alt u_alt ± Ω_pit u_pit ± Ω_yaw u_yaw (+ front, − rear; + upper, − lower);
+    δ_front = δ_rear = δ_rol u_rol. Pitch by the front/rear thrust difference, yaw by the
+    upper/lower torque difference, roll by the vanes (sec. 2.1).
+    """
+    mx = params.mixer
+    alt = mx.omega_alt * ub[0]
+    pit = mx.omega_pit * ub[2]
+    yaw = mx.omega_yaw * ub[3]
+    omega = jnp.stack([alt + pit + yaw, alt + pit - yaw, alt - pit + yaw, alt - pit - yaw])
+    d = mx.delta_rol * ub[1]
+    return omega, jnp.stack([d, d])
+
+
+def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) -> Aero:
+    """Ducted fans (4–12), vanes (13–15), fuselage drag and rotor gyroscopic moment.
+
+    Returns the force and moment about the vehicle CG in body axes, gravity excluded.
+    """
+    phi, theta, psi = x[3], x[4], x[5]
+    v, w = x[6:9], x[9:12]
+    R = euler_to_rotation(phi, theta, psi)
+    wind_b = R.T @ env.wind
+    F = jnp.zeros(3)
+    M = jnp.zeros(3)
+    thrust, torque, resid = [], [], []
+    J = params.rotor.inertia
+    h_rot = jnp.zeros(3)
+    for k in range(2):
+        r_d = jnp.array([params.duct.x[k], 0.0, params.duct.z])
+        Va = v + jnp.cross(w, r_d) - wind_b  # eq. (4), at the duct centre
+        st = ducted_fan(params, omega[2 * k], omega[2 * k + 1], Va)
+        F = F + st.force
+        M = M + st.moment + jnp.cross(r_d, st.force)
+        # vanes, in the exit flow: axial W_e, lateral air velocity of the deflected stream
+        r_v = jnp.array([params.duct.x[k], 0.0, params.vane.z])
+        Vv = v + jnp.cross(w, r_v) - wind_b
+        Fv = vane_force(params, delta[k], -st.kappa * Vv[1], st.We)
+        F = F + Fv
+        M = M + jnp.cross(r_v, Fv)
+        h_rot = h_rot + jnp.array([0.0, 0.0, J * (SPIN[0] * omega[2 * k] + SPIN[1] * omega[
+            2 * k + 1])])
+        thrust.append(st.T)
+        torque.extend([st.Q1, st.Q2])
+        resid.append(st.residual)
+    # fuselage drag on the drag areas (S_x, S_y, S_z), at the CG
+    Vf = v - wind_b
+    F = F - 0.5 * params.env.rho * params.fuselage.drag_area * jnp.abs(Vf) * Vf
+    # gyroscopic moment of the spinning rotors (spin-up reaction omitted: Ω is an input)
+    M = M - jnp.cross(w, h_rot)
+    torque = jnp.stack(torque)
+    return Aero(jnp.concatenate([F, M]), omega, delta, jnp.stack(thrust), torque,
+                jnp.sum(torque * omega), jnp.stack(resid))
+
+
+def _dynamics(params: Params, x: Array, u: Array, env: Env, joint_mode: str):
+    if joint_mode not in JOINT_MODES:
+        raise ValueError(f"joint_mode = {joint_mode!r}: allowed {JOINT_MODES}")
+    phi, theta, psi = x[3], x[4], x[5]
+    R = euler_to_rotation(phi, theta, psi)
+    g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
+    q = x[12:15]
+    nu = jnp.concatenate([x[6:12], x[15:18]])
+    omega, delta = mixer(params, u[0:4])
+    aero = aero_wrench(params, x, omega, delta, env)
+    if joint_mode == "torque":
+        Q = jnp.concatenate([aero.wrench, u[4:7]])
+        nudot = mb.forward_dynamics(params, q, nu, Q, g_b, env.payload)
+        tau = u[4:7]
+    else:
+        nudot, tau = mb.forward_dynamics_prescribed(params, q, nu, u[4:7], aero.wrench, g_b,
+                                                    env.payload)
+    pdot = R @ x[6:9]
+    Phidot = euler_rate_matrix(phi, theta) @ x[9:12]
+    xdot = jnp.concatenate([pdot, Phidot, nudot[0:6], x[15:18], nudot[6:9]])
+    return xdot, aero, tau
+
+
+def plant(params: Params, x: Array, u: Array, env: Env, joint_mode: str = "torque") -> Array:
+    """ẋ = f(params, x, u, env) of the vehicle + arm (18 states, 7 inputs; module docstring).
+
+    Pure and traceable: use it under ``jit``, ``vmap``, ``jacfwd``. ``joint_mode`` is static.
+    """
+    return _dynamics(params, x, u, env, joint_mode)[0]
+
+
+def plant_details(params: Params, x: Array, u: Array, env: Env,
+                  joint_mode: str = "torque") -> tuple[Array, Aero, Array]:
+    """(ẋ, aerodynamic breakdown, joint torques [N m]) at a state and input."""
+    return _dynamics(params, x, u, env, joint_mode)
+
+
+def hover_state(params: Params, q: Array | None = None) -> Array:
+    """State at rest at the origin, level, with the arm at ``q`` (default: initial posture)."""
+    qq = jnp.asarray(params.arm.q0 if q is None else q, dtype=float)
+    return jnp.concatenate([jnp.zeros(12), qq, jnp.zeros(3)])

@@ -1,0 +1,1 @@
+"""Time integration and (later) the closed-loop simulation."""
