@@ -8,7 +8,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from tandemarm.params import Params, ParameterError, load_params  # noqa: E402
+from tandemarm.params import ParameterError, Params, load_params  # noqa: E402
 
 __all__ = ["ParameterError", "Params", "__version__", "load_params"]
 __version__ = "0.1.0"

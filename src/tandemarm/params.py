@@ -13,6 +13,7 @@ Angles are radians inside; the TOML file gives them in degrees under names endin
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import tomllib
 from collections.abc import Mapping
@@ -242,7 +243,7 @@ def _convert(group: str, cls: type, table: Mapping[str, Any]) -> dict[str, Any]:
         name = key[:-4] if key.endswith("_deg") else key
         spec = specs.get(name)
         if spec is None:
-            hint = [n for n in specs if n.startswith(name[:4])]
+            hint = difflib.get_close_matches(name, list(specs), n=3)
             raise ParameterError(
                 f"unknown parameter '{group}.{key}'" + (f" (did you mean {hint}?)" if hint else "")
                 + f"; allowed: {sorted(_allowed_keys(cls))}")
@@ -255,8 +256,14 @@ def _convert(group: str, cls: type, table: Mapping[str, Any]) -> dict[str, Any]:
         if name in out:
             raise ParameterError(f"'{group}.{name}' given twice")
         if spec.metadata.get("static"):
+            if spec.type in ("int", int) and (isinstance(value, bool) or not isinstance(value,
+                                                                                      int)):
+                raise ParameterError(f"'{group}.{key}' = {value!r} must be an integer")
             out[name] = value
             continue
+        if isinstance(value, str | bool) or (isinstance(value, list) and any(
+                isinstance(v, str | bool) for v in np.ravel(np.asarray(value, dtype=object)))):
+            raise ParameterError(f"'{group}.{key}' = {value!r} is not numeric")
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as exc:

@@ -8,12 +8,12 @@ Solved by Newton's method on the exact (forward-mode AD) Jacobian.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tandemarm.model.ducted_fan import ducted_fan
 from tandemarm.model.plant import Env, hover_state, plant_details
 from tandemarm.params import Params
 
@@ -39,9 +39,9 @@ class Trim:
     residual: float  # max |accel| [m/s², rad/s²]
     iterations: int
     payload: float
+    limits: tuple[str, ...]  # actuator limits the trim exceeds (empty when within all)
 
 
-@partial(jax.jit, static_argnames=())
 def _residual(params: Params, z, q, payload):
     x = hover_state(params, q).at[3].set(z[4]).at[4].set(z[5])
     u = jnp.concatenate([z[0:4], jnp.zeros(3)])
@@ -49,7 +49,51 @@ def _residual(params: Params, z, q, payload):
     return xdot[6:12]
 
 
-_jac = jax.jit(jax.jacfwd(_residual, argnums=1))
+@jax.jit
+def _res_jac(params: Params, z, q, payload):
+    def f(zz):
+        r = _residual(params, zz, q, payload)
+        return r, r
+
+    J, r = jax.jacfwd(f, has_aux=True)(z)
+    return r, J
+
+
+@jax.jit
+def _hover_thrust(params: Params, omega):
+    return ducted_fan(params, omega, omega, jnp.zeros(3)).T
+
+
+def _seed_speed(params: Params, weight: float) -> float:
+    """Rotor speed [rad/s] at which two ducts in hover carry ``weight`` [N] (bisection)."""
+    lo, hi = 1.0, float(params.mixer.omega_max) * 2
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if 2 * float(_hover_thrust(params, mid)) < weight:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _limits(params: Params, omega: np.ndarray, delta: np.ndarray, tau: np.ndarray
+            ) -> tuple[str, ...]:
+    mx, out = params.mixer, []
+    for name, w in zip(("front upper", "front lower", "rear upper", "rear lower"), omega,
+                       strict=True):
+        if not mx.omega_min <= w <= mx.omega_max:
+            rpm = 30 / np.pi
+            out.append(f"{name} rotor {w * rpm:.0f} rpm outside [{mx.omega_min * rpm:.0f}, "
+                       f"{mx.omega_max * rpm:.0f}] rpm")
+    for name, d in zip(("front", "rear"), delta, strict=True):
+        if abs(d) > mx.delta_max:
+            out.append(f"{name} vanes {np.degrees(d):.1f} deg beyond "
+                       f"±{np.degrees(mx.delta_max):.1f} deg")
+    for i, t in enumerate(tau):
+        if abs(t) > params.joint.torque_max:
+            out.append(f"joint {i + 1} torque {t:.2f} N m beyond "
+                       f"±{params.joint.torque_max:.2f} N m")
+    return tuple(out)
 
 
 def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0, *,
@@ -65,22 +109,14 @@ def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0
     pl = jnp.asarray(payload, dtype=float)
     if not 0.0 <= float(payload) <= float(params.arm.payload_max) + 1e-12:
         raise TrimError(f"payload = {payload:g} kg outside [0, {params.arm.payload_max:g}] kg")
-    # seed: the rotor speed at which the duct thrusts carry the weight (coarse search)
-    z = jnp.zeros(6)
     W = float((params.vehicle.mass + np.sum(params.arm.link_mass) + payload) * params.env.g)
-    best = None
-    for ua in np.linspace(0.2, 3.0, 29):
-        r = float(_residual(params, z.at[0].set(ua), qq, pl)[2])
-        if best is None or abs(r) < best[0]:
-            best = (abs(r), ua)
-    z = z.at[0].set(best[1])
+    z = jnp.zeros(6).at[0].set(_seed_speed(params, W) / float(params.mixer.omega_alt))
     res = np.inf
-    for it in range(1, max_iter + 1):
-        r = _residual(params, z, qq, pl)
+    for it in range(1, max_iter + 1):  # noqa: B007 (it is reported)
+        r, J = _res_jac(params, z, qq, pl)
         res = float(jnp.max(jnp.abs(r)))
         if res < tol:
             break
-        J = _jac(params, z, qq, pl)
         step = jnp.linalg.solve(J, r)
         # damp steps that would tilt by more than 0.3 rad or change u by more than 0.5
         s = jnp.maximum(1.0, jnp.max(jnp.abs(step) / jnp.array([0.5, 0.5, 0.5, 0.5, 0.3, 0.3])))
@@ -92,7 +128,9 @@ def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0
     u0 = jnp.concatenate([z[0:4], jnp.zeros(3)])
     _, aero, tau = plant_details(params, jnp.asarray(x), u0, Env(jnp.zeros(3), pl), "prescribed")
     u = np.concatenate([np.asarray(z[0:4]), np.asarray(tau)])
-    return Trim(x=x, u=u, ub=np.asarray(z[0:4]), omega=np.asarray(aero.omega),
+    return Trim(limits=_limits(params, np.asarray(aero.omega), np.asarray(aero.delta),
+                               np.asarray(tau)),
+                x=x, u=u, ub=np.asarray(z[0:4]), omega=np.asarray(aero.omega),
                 delta=np.asarray(aero.delta), thrust=np.asarray(aero.thrust),
                 power=float(aero.power), joint_torque=np.asarray(tau), residual=res,
                 iterations=it, payload=float(payload))

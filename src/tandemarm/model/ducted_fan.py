@@ -38,11 +38,13 @@ from jax import Array
 
 from tandemarm.params import Params
 
-__all__ = ["DuctState", "NEWTON_STEPS", "blade_element", "ducted_fan", "inflow"]
+__all__ = ["NEWTON_STEPS", "DuctState", "blade_element", "ducted_fan", "inflow"]
 
 NEWTON_STEPS = 6
 """Newton steps on the upper-disc energy balance; converged to round-off over the envelope
 (tests/test_ducted_fan.py checks the residual)."""
+
+_TINY = 1e-12  # [m²/s²] or [N] floors that only act at exactly zero flow (stopped rotors)
 
 # spin sense of (upper, lower) rotor about +z_b: the upper turns about −z_b (counter-clockwise
 # seen from above), so its drag torque reacts on the body about +z_b: M_z = Q_1 − Q_2 (eq. 12)
@@ -140,7 +142,8 @@ def blade_element(params: Params, omega: Array, W: Array, u_t: Array, v_t: Array
     mu2W = (u_t * u_t + v_t * v_t) / R**2  # Ω² μ²
     c0 = 2 * th0 / 3 - trw / 2
     T = K * (omega**2 * c0 + mu2W * (th0 - trw / 2) - omega * W / R)
-    Q = K * R * (c0 * omega * W / R - W**2 / R**2) + Kd * (omega**2 + mu2W) * rp.drag_coefficient / 2
+    Q = (K * R * (c0 * omega * W / R - W**2 / R**2)
+         + Kd * (omega**2 + mu2W) * rp.drag_coefficient / 2)
     # hub moments: K R μ Ω² (2θ0/3 − λ/2 − θ_rw/2). For a rotor turning about +z_b
     # (spin = +1), forward motion (air from the front) makes the −y side advancing: more lift
     # there rolls the rotor about +x; sideways motion (+v) makes the +x side advancing and
@@ -188,11 +191,12 @@ def ducted_fan(params: Params, omega_upper: Array, omega_lower: Array, V_a: Arra
         C = P + h * a0**2
         W = 2 * C / (k + jnp.sqrt(k**2 + 4 * h * c2 * jnp.maximum(C, 0.0)) + 1e-12)
         for _ in range(NEWTON_STEPS):
-            U = jnp.sqrt(fl.Vh_t2 + W**2)
+            U = jnp.sqrt(fl.Vh_t2 + W**2 + _TINY)
             Tr = P - k * W
             r = Tr * W - h * U * (c2 * W**2 - a0**2)
             dr = Tr - k * W - h * (W / U * (c2 * W**2 - a0**2) + 2 * c2 * W * U)
-            W = W - r / dr
+            # guard 0/0 only (stopped rotors in still air, where W = 0 solves it)
+            W = W - r / jnp.where(jnp.abs(dr) > _TINY, dr, _TINY)
         return W
 
     if params.duct.momentum_model == "consistent":
@@ -204,7 +208,7 @@ def ducted_fan(params: Params, omega_upper: Array, omega_lower: Array, V_a: Arra
         W1 = disc_flow(P1 + P2, k1 + k2, 1 / sig**2)
         W2 = W1
         We = W1 / sig
-        U = jnp.sqrt(fl.Vh_t2 + W1**2)
+        U = jnp.sqrt(fl.Vh_t2 + W1**2 + _TINY)
         mdot = rho * S * U
         T1 = P1 - k1 * W1
         T2 = P2 - k2 * W1
@@ -216,7 +220,7 @@ def ducted_fan(params: Params, omega_upper: Array, omega_lower: Array, V_a: Arra
         # the printed structure: the lower rotor works in the upper's accelerated flow
         # (eq. 6), thrust T = (1 + k_duct)(T1 + T2) (eq. 8, line 3 as a momentum balance)
         W1 = disc_flow(P1, k1, 1.0)
-        U = jnp.sqrt(fl.Vh_t2 + W1**2)
+        U = jnp.sqrt(fl.Vh_t2 + W1**2 + _TINY)
         mdot = rho * S * U
         T1 = P1 - k1 * W1
         # (P2 − k2 W2) W2 = ½ ṁ (We² − W1²),  (1 + k_duct)(T1 + T2) = ṁ (We − a0)
@@ -229,7 +233,7 @@ def ducted_fan(params: Params, omega_upper: Array, omega_lower: Array, V_a: Arra
         # physical branch: the smaller root (the lower rotor adds thrust in hover); where the
         # printed system has no real solution (strong climb) the discriminant is floored at 0
         # and the residual says by how much the equations then fail
-        W2 = 2 * qc / (-qb + jnp.sqrt(jnp.maximum(disc, 0.0)))
+        W2 = 2 * qc / (-qb + jnp.sqrt(jnp.maximum(disc, 0.0)) + _TINY)
         T2 = P2 - k2 * W2
         T = (1 + kd) * (T1 + T2)
         We = a0 + T / mdot

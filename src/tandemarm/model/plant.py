@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -30,12 +31,12 @@ from tandemarm.model.vanes import vane_force
 from tandemarm.params import Params
 
 __all__ = [
-    "Aero",
-    "Env",
     "JOINT_MODES",
     "N_INPUT",
     "N_STATE",
     "STATE_NAMES",
+    "Aero",
+    "Env",
     "aero_wrench",
     "hover_state",
     "mixer",
@@ -99,36 +100,35 @@ def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) 
     v, w = x[6:9], x[9:12]
     R = euler_to_rotation(phi, theta, psi)
     wind_b = R.T @ env.wind
-    F = jnp.zeros(3)
-    M = jnp.zeros(3)
-    thrust, torque, resid = [], [], []
     J = params.rotor.inertia
-    h_rot = jnp.zeros(3)
-    for k in range(2):
-        r_d = jnp.array([params.duct.x[k], 0.0, params.duct.z])
-        Va = v + jnp.cross(w, r_d) - wind_b  # eq. (4), at the duct centre
-        st = ducted_fan(params, omega[2 * k], omega[2 * k + 1], Va)
-        F = F + st.force
-        M = M + st.moment + jnp.cross(r_d, st.force)
-        # vanes, in the exit flow: axial W_e, lateral air velocity of the deflected stream
-        r_v = jnp.array([params.duct.x[k], 0.0, params.vane.z])
-        Vv = v + jnp.cross(w, r_v) - wind_b
-        Fv = vane_force(params, delta[k], -st.kappa * Vv[1], st.We)
-        F = F + Fv
-        M = M + jnp.cross(r_v, Fv)
-        h_rot = h_rot + jnp.array([0.0, 0.0, J * (SPIN[0] * omega[2 * k] + SPIN[1] * omega[
-            2 * k + 1])])
-        thrust.append(st.T)
-        torque.extend([st.Q1, st.Q2])
-        resid.append(st.residual)
+    # both ducts at once (vmapped over the duct index: one set of kernels for the pair)
+    r_d = jnp.stack([jnp.array([params.duct.x[k], 0.0, params.duct.z]) for k in range(2)])
+    r_v = r_d.at[:, 2].set(params.vane.z)
+    Va = v[None, :] + jnp.cross(w[None, :], r_d) - wind_b[None, :]  # eq. (4), duct centres
+    Vv = v[None, :] + jnp.cross(w[None, :], r_v) - wind_b[None, :]  # at the vanes
+    om_u, om_l = omega[0::2], omega[1::2]
+
+    def one_duct(ou, ol, va, vv, d, rd, rv):
+        st = ducted_fan(params, ou, ol, va)
+        # vanes in the exit flow: axial W_e, lateral air velocity of the deflected stream
+        Fv = vane_force(params, d, -st.kappa * vv[1], st.We)
+        Fk = st.force + Fv
+        Mk = st.moment + jnp.cross(rd, st.force) + jnp.cross(rv, Fv)
+        return Fk, Mk, st.T, jnp.stack([st.Q1, st.Q2]), st.residual
+
+    Fk, Mk, thrust, torque, resid = jax.vmap(one_duct)(om_u, om_l, Va, Vv, delta, r_d, r_v)
+    F = jnp.sum(Fk, axis=0)
+    M = jnp.sum(Mk, axis=0)
+    # gyroscopic moment of the spinning rotors: −ω × Σ J_r s_i Ω_i e_z (spin-up reaction
+    # omitted: Ω is an input, no motor dynamics)
+    h_rot = J * jnp.sum(SPIN[0] * om_u + SPIN[1] * om_l)
+    M = M - jnp.cross(w, jnp.array([0.0, 0.0, 1.0])) * h_rot
+    torque = torque.reshape(4)
     # fuselage drag on the drag areas (S_x, S_y, S_z), at the CG
     Vf = v - wind_b
     F = F - 0.5 * params.env.rho * params.fuselage.drag_area * jnp.abs(Vf) * Vf
-    # gyroscopic moment of the spinning rotors (spin-up reaction omitted: Ω is an input)
-    M = M - jnp.cross(w, h_rot)
-    torque = jnp.stack(torque)
-    return Aero(jnp.concatenate([F, M]), omega, delta, jnp.stack(thrust), torque,
-                jnp.sum(torque * omega), jnp.stack(resid))
+    return Aero(jnp.concatenate([F, M]), omega, delta, thrust, torque,
+                jnp.sum(torque * omega), resid)
 
 
 def _dynamics(params: Params, x: Array, u: Array, env: Env, joint_mode: str):

@@ -31,7 +31,9 @@ def vane_polar(params: Params, alpha: Array) -> tuple[Array, Array]:
     cl_fp = vp.drag_max * s * c
     cd_fp = vp.drag_coefficient_0 + vp.drag_max * s * s
     # blend weight 1 before stall, 0 after: smooth in α² (even, so C_l stays odd)
-    w = 0.5 * (1 + jnp.tanh((vp.stall**2 - alpha**2) / (2 * vp.stall * vp.stall_width)))
+    # (normalised so that w(0) = 1 exactly: the slope at α = 0 is the finite-span a)
+    scale = 2 * vp.stall * vp.stall_width
+    w = (1 + jnp.tanh((vp.stall**2 - alpha**2) / scale)) / (1 + jnp.tanh(vp.stall**2 / scale))
     return w * cl_lin + (1 - w) * cl_fp, w * cd_lin + (1 - w) * cd_fp
 
 
@@ -47,7 +49,9 @@ def vane_force(params: Params, delta: Array, v_exit: Array, w_exit: Array) -> Ar
     """
     rho = params.env.rho
     q2 = v_exit**2 + w_exit**2
-    alpha_e = jnp.arctan2(v_exit, w_exit)  # eq. (13): flow angle in the y–z plane
+    flowing = q2 > 0.0
+    alpha_e = jnp.where(flowing, jnp.arctan2(jnp.where(flowing, v_exit, 0.0),
+                                             jnp.where(flowing, w_exit, 1.0)), 0.0)  # eq. (13)
     alpha_v = alpha_e + delta
     cl, cd = vane_polar(params, alpha_v)
     L = 0.5 * rho * q2 * params.vane.area * cl  # eq. (14)

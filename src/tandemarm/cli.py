@@ -1,0 +1,171 @@
+"""The ``tandemarm`` command line: subcommands mirror the pipeline.
+
+Implemented so far: ``trim`` (hover trim of the nonlinear model) and ``reproduce`` (the
+project's main job; for now the hover trims of the reference postures, written to files).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main"]
+
+
+def _enable_cache() -> None:
+    import jax
+
+    cache = Path(os.environ.get("TANDEMARM_CACHE", Path.home() / ".cache" / "tandemarm" / "jax"))
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", str(cache))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    except OSError:  # read-only home: run without the persistent cache
+        pass
+
+
+def _posture(text: str | None) -> np.ndarray | None:
+    if text is None:
+        return None
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError as exc:
+        raise SystemExit(f"--posture: expected three angles in degrees, e.g. 0,90,0; got {text!r}"
+                         ) from exc
+    if len(vals) != 3:
+        raise SystemExit(f"--posture: expected three angles in degrees, got {len(vals)}")
+    return np.radians(vals)
+
+
+def _trim_record(tr, params) -> dict:
+    rpm = tr.omega * 30 / math.pi
+    return {
+        "posture_deg": np.degrees(tr.x[12:15]).round(6).tolist(),
+        "payload_kg": tr.payload,
+        "u_b": dict(zip(("u_alt", "u_rol", "u_pit", "u_yaw"), tr.ub.tolist(), strict=True)),
+        "rotor_speed_rpm": dict(zip(("front_upper", "front_lower", "rear_upper", "rear_lower"),
+                                    rpm.tolist(), strict=True)),
+        "vane_deg": dict(zip(("front", "rear"), np.degrees(tr.delta).tolist(), strict=True)),
+        "duct_thrust_N": dict(zip(("front", "rear"), tr.thrust.tolist(), strict=True)),
+        "roll_deg": math.degrees(tr.x[3]),
+        "pitch_deg": math.degrees(tr.x[4]),
+        "shaft_power_W": tr.power,
+        "joint_holding_torque_Nm": tr.joint_torque.tolist(),
+        "weight_N": float((params.vehicle.mass + np.sum(params.arm.link_mass) + tr.payload)
+                          * params.env.g),
+        "residual": tr.residual,
+        "iterations": tr.iterations,
+        "actuator_limits_exceeded": list(tr.limits),
+    }
+
+
+def _print_trim(rec: dict) -> None:
+    r = rec["rotor_speed_rpm"]
+    print(f"hover trim: posture {rec['posture_deg']} deg, payload {rec['payload_kg']:.3f} kg "
+          f"(weight {rec['weight_N']:.2f} N)")
+    print(f"  rotor speed [rpm]   front upper {r['front_upper']:8.1f}   front lower "
+          f"{r['front_lower']:8.1f}")
+    print(f"                      rear upper  {r['rear_upper']:8.1f}   rear lower  "
+          f"{r['rear_lower']:8.1f}")
+    v = rec["vane_deg"]
+    print(f"  vanes [deg]         front {v['front']:+.3f}   rear {v['rear']:+.3f}")
+    t = rec["duct_thrust_N"]
+    print(f"  duct thrust [N]     front {t['front']:.3f}   rear {t['rear']:.3f}")
+    print(f"  attitude [deg]      roll {rec['roll_deg']:+.4f}   pitch {rec['pitch_deg']:+.4f}")
+    print(f"  shaft power [W]     {rec['shaft_power_W']:.1f}")
+    jt = rec["joint_holding_torque_Nm"]
+    print(f"  joint torque [N m]  {jt[0]:+.4f} {jt[1]:+.4f} {jt[2]:+.4f}")
+    u = rec["u_b"]
+    print(f"  u_b                 alt {u['u_alt']:.6f} rol {u['u_rol']:+.6f} pit "
+          f"{u['u_pit']:+.6f} yaw {u['u_yaw']:+.6f}")
+    print(f"  residual            {rec['residual']:.2e} (max |acceleration|, "
+          f"{rec['iterations']} Newton iterations)")
+    for msg in rec["actuator_limits_exceeded"]:
+        print(f"  WARNING: beyond actuator limits: {msg}")
+
+
+def _cmd_trim(args: argparse.Namespace) -> int:
+    from tandemarm.params import load_params
+    from tandemarm.trim import hover_trim
+
+    params = load_params(args.config)
+    tr = hover_trim(params, _posture(args.posture), args.payload)
+    rec = _trim_record(tr, params)
+    if args.json:
+        print(json.dumps(rec, indent=2))
+    else:
+        _print_trim(rec)
+    return 0
+
+
+REFERENCE_TRIMS = (  # (posture [deg], payload [kg]) reported by `reproduce`
+    ((0.0, 90.0, 0.0), 0.0),
+    ((0.0, 90.0, 0.0), 0.1),
+    ((0.0, 90.0, 0.0), 0.5),
+    ((0.0, 60.0, -30.0), 0.0),
+    ((30.0, 90.0, -45.0), 0.1),
+)
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from tandemarm.params import load_params
+    from tandemarm.trim import hover_trim
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = load_params(args.config)
+    records = []
+    t0 = time.perf_counter()
+    for k, (q, m) in enumerate(REFERENCE_TRIMS, 1):
+        print(f"[{k}/{len(REFERENCE_TRIMS)}] trim at posture {q} deg, payload {m} kg",
+              flush=True)
+        tr = hover_trim(params, np.radians(q), m)
+        rec = _trim_record(tr, params)
+        records.append(rec)
+        _print_trim(rec)
+    path = out / "trim.json"
+    path.write_text(json.dumps(records, indent=2))
+    print(f"wrote {path} ({time.perf_counter() - t0:.1f} s). The closed-loop scenarios of the "
+          "paper's section 4 join this job as they are built.")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="tandemarm", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("trim", help="hover trim of the nonlinear model")
+    p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
+    p.add_argument("--posture", help="arm joint angles q1,q2,q3 in degrees (default 0,90,0)")
+    p.add_argument("--payload", type=float, default=0.0, help="grasped mass [kg] (0..0.5)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(fn=_cmd_trim)
+    p = sub.add_parser("reproduce", help="the main job: everything reproduced so far, to files")
+    p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
+    p.add_argument("--out", default="out", help="output directory (default: out/)")
+    p.set_defaults(fn=_cmd_reproduce)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``tandemarm`` command."""
+    args = _parser().parse_args(argv)
+    _enable_cache()
+    from tandemarm.params import ParameterError
+    from tandemarm.trim import TrimError
+
+    try:
+        return args.fn(args)
+    except (ParameterError, TrimError) as exc:
+        print(f"tandemarm {args.cmd}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,173 @@
+"""Hover trim (``tandemarm.trim.hover_trim``) checked independently of the solver.
+
+* The trim point is evaluated again in the plant with the *torque-driven* joints
+  (``joint_mode="torque"``, u = trim.u, i.e. the holding torques fed as inputs): all
+  vehicle accelerations ẋ[6:12] and joint accelerations ẋ[15:18] must vanish, although the
+  solver worked with the prescribed-motion joints.
+* The holding torques equal the gradient of the arm's potential energy in gravity,
+  computed here from the link COMs (``multibody.arm_kinematics`` + ``arm.link_com``) and
+  ``jax.grad``. Sign: the servo torque is τ = +∂V/∂q with V = −Σ m_i g_b·c_i(q) (the
+  generalised gravity force is −∂V/∂q and the servo balances it); ``rnea`` returns the
+  torque the servo applies, so ``trim.joint_torque`` = +∂V/∂q.
+* The sum of the duct thrusts carries the weight: Σ T cos φ cos θ ≈ (m_b + m_arm + m_p) g
+  within the vane forces (measured 0.995–1.003 within the vane travel).
+* Symmetry: the arm hanging straight down (q0) needs no roll, pitch or yaw input.
+
+Feasibility (measured; scanning the vane input u_rol over [−3, 3] with u_alt and φ solved
+for the side and vertical forces, the roll moment ṗ never vanishes for |δ| ≤ δ_max = 25°):
+
+* (0, 60, −30)° with 0.1 kg needs δ ≈ 30° (past the vanes' 10° stall, on the flat-plate
+  branch) and with 0.5 kg has no solution;
+* (0, 90, −90)° with 0.5 kg has no solution at any vane angle;
+* everything else in ``POSTURES`` × ``PAYLOADS`` trims with |δ| ≤ 8.4°.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tandemarm
+from tandemarm.model import multibody as mb
+from tandemarm.model import rotations as rot
+from tandemarm.model.plant import Env, plant
+from tandemarm.trim import TrimError, hover_trim
+
+P = tandemarm.load_params()
+
+POSTURES = [(0, 90, 0), (0, 60, -30), (30, 90, -45), (-45, 120, -60), (0, 90, -90)]  # deg
+PAYLOADS = [0.0, 0.1, 0.5]  # kg
+# no trim within the actuator limits (module docstring)
+BEYOND_LIMITS = {((0, 60, -30), 0.1), ((0, 60, -30), 0.5), ((0, 90, -90), 0.5)}
+FEASIBLE = [(q, m) for q in POSTURES for m in PAYLOADS if (q, m) not in BEYOND_LIMITS]
+NO_SOLUTION = [((0, 90, -90), 0.5), ((0, 60, -30), 0.5)]  # no trim at any vane angle
+
+_plant = jax.jit(plant, static_argnames="joint_mode")
+
+# hover_trim's first call compiles its residual Jacobian (~25 s on 2 cores)
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def trims():
+    return {(q, m): hover_trim(P, np.radians(q), m) for q, m in FEASIBLE}
+
+
+def _arm_potential(q, g_b, payload):
+    """V(q) = −Σ m_i g_b·c_i [J] of links and payload, vehicle frame (vehicle held)."""
+    kin = mb.arm_kinematics(P.arm, q)
+    V = -payload * g_b @ kin.o[3]  # payload: point mass at the Σ3 origin
+    for i in range(3):
+        c = kin.o[i + 1] + kin.R[i + 1] @ jnp.asarray(P.arm.link_com[i])
+        V = V - P.arm.link_mass[i] * g_b @ c
+    return V
+
+
+_grad_potential = jax.jit(jax.grad(_arm_potential))
+
+
+def _ids(cases):
+    return [f"q={q}-m={m}" for q, m in cases]
+
+
+@pytest.mark.parametrize(("q", "m"), FEASIBLE, ids=_ids(FEASIBLE))
+def test_trim_residual_and_independent_plant_check(trims, q, m):
+    """Residual < 1e-9; the plant with torque-driven joints at (x, u) has no acceleration."""
+    tr = trims[(q, m)]
+    assert tr.residual < 1e-9
+    assert tr.payload == m
+    assert tr.x.shape == (18,) and tr.u.shape == (7,)
+    np.testing.assert_array_equal(tr.x[12:15], np.radians(q))
+    assert np.all(tr.x[[0, 1, 2, 5]] == 0) and np.all(tr.x[6:12] == 0) and np.all(tr.x[15:] == 0)
+    np.testing.assert_array_equal(tr.u[4:7], tr.joint_torque)
+    np.testing.assert_array_equal(tr.u[0:4], tr.ub)
+    xdot = np.asarray(_plant(P, jnp.asarray(tr.x), jnp.asarray(tr.u), Env.calm(m), "torque"))
+    assert np.max(np.abs(xdot[6:12])) < 1e-9, f"vehicle accelerations {xdot[6:12]}"
+    assert np.max(np.abs(xdot[15:18])) < 1e-9, f"joint accelerations {xdot[15:18]}"
+    assert np.max(np.abs(xdot[0:6])) < 1e-15  # at rest: no position or angle rates
+    assert np.max(np.abs(xdot[12:15])) == 0.0
+
+
+@pytest.mark.parametrize(("q", "m"), FEASIBLE, ids=_ids(FEASIBLE))
+def test_trim_within_actuator_limits(trims, q, m):
+    """A returned trim is flyable: vanes within ±δ_max, rotor speeds within [Ω_min, Ω_max]."""
+    tr = trims[(q, m)]
+    mx = P.mixer
+    assert np.all(np.abs(tr.delta) <= mx.delta_max), np.degrees(tr.delta)
+    assert np.all((tr.omega >= mx.omega_min) & (tr.omega <= mx.omega_max)), tr.omega
+    assert np.all(np.abs(tr.joint_torque) <= P.joint.torque_max), tr.joint_torque
+
+
+@pytest.mark.parametrize(("q", "m"), FEASIBLE, ids=_ids(FEASIBLE))
+def test_thrust_carries_weight(trims, q, m):
+    """Σ T cos φ cos θ = total weight within 2 % (the vanes' drag and tilted lift)."""
+    tr = trims[(q, m)]
+    weight = (P.vehicle.mass + float(np.sum(P.arm.link_mass)) + m) * P.env.g
+    assert np.all(tr.thrust > 0)
+    vertical = float(np.sum(tr.thrust)) * np.cos(tr.x[3]) * np.cos(tr.x[4])
+    assert vertical / weight == pytest.approx(1.0, abs=0.02), (vertical, weight)
+
+
+@pytest.mark.parametrize(("q", "m"), FEASIBLE, ids=_ids(FEASIBLE))
+def test_holding_torques_are_gravity_torques(trims, q, m):
+    """τ = +∂V/∂q of the arm's potential energy, at the trim attitude (to 1e-12 N m)."""
+    tr = trims[(q, m)]
+    R = np.asarray(rot.euler_to_rotation(*tr.x[3:6]))
+    g_b = R.T @ np.array([0.0, 0.0, P.env.g])
+    dV = np.asarray(_grad_potential(jnp.asarray(tr.x[12:15]), jnp.asarray(g_b), m))
+    np.testing.assert_allclose(tr.joint_torque, dV, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("m", PAYLOADS)
+def test_symmetric_posture_is_level_and_balanced(trims, m):
+    """Arm straight down (q0): φ = θ = 0, u_rol = u_pit = u_yaw = 0, four equal rotor speeds."""
+    q0 = tuple(round(float(v)) for v in np.degrees(P.arm.q0))
+    assert q0 == (0, 90, 0)
+    tr = trims[(q0, m)]
+    assert np.max(np.abs(tr.x[3:5])) < 1e-12, tr.x[3:5]
+    assert np.max(np.abs(tr.ub[1:4])) < 1e-12, tr.ub
+    assert np.ptp(tr.omega) < 1e-9 * tr.omega[0], tr.omega
+    assert tr.thrust[0] == pytest.approx(tr.thrust[1], rel=1e-12)
+    assert np.max(np.abs(tr.joint_torque)) < 1e-12
+    assert 0.5 < tr.ub[0] < 1.5
+
+
+def test_default_posture_is_q0(trims):
+    tr = hover_trim(P)
+    ref = trims[((0, 90, 0), 0.0)]
+    np.testing.assert_allclose(tr.u, ref.u, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tr.x, ref.x, rtol=0, atol=1e-12)
+
+
+def test_payload_raises_thrust(trims):
+    """More payload, more rotor speed (same posture)."""
+    omega = [float(np.mean(trims[((0, 90, 0), m)].omega)) for m in PAYLOADS]
+    assert omega[0] < omega[1] < omega[2]
+
+
+@pytest.mark.parametrize(("q", "m"), NO_SOLUTION, ids=_ids(NO_SOLUTION))
+def test_infeasible_posture_raises(q, m):
+    """Arm far out sideways with a payload: the vanes cannot hold the roll moment."""
+    with pytest.raises(TrimError, match="did not converge") as info:
+        hover_trim(P, np.radians(q), m)
+    msg = str(info.value)
+    assert "posture" in msg and "residual" in msg, msg
+
+
+def test_trim_beyond_vane_travel_raises():
+    """(0, 60, −30)° with 0.1 kg balances only at δ ≈ 30° > δ_max = 25°: not a trim.
+
+    ``TrimError``'s contract is "posture or payload beyond what the actuators can balance".
+    """
+    with pytest.raises(TrimError):
+        tr = hover_trim(P, np.radians((0, 60, -30)), 0.1)
+        print(f"returned δ = {np.degrees(tr.delta)} deg (δ_max = "
+              f"{np.degrees(P.mixer.delta_max):g} deg)")
+
+
+@pytest.mark.parametrize("m", [-0.1, 0.5 + 1e-6, 0.6, 2.0])
+def test_payload_out_of_range_raises(m):
+    with pytest.raises(TrimError, match=r"payload .* outside \[0, 0.5\] kg"):
+        hover_trim(P, None, m)
