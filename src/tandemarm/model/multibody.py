@@ -24,6 +24,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from tandemarm.model.rotations import rot_x, rot_z
@@ -111,6 +112,137 @@ def link_inertias(arm: ArmParams, payload: Array | float = 0.0) -> LinkInertia:
     return LinkInertia(m.at[2].set(m3), c.at[2].set(c3), I.at[2].set(I3))
 
 
+# ----------------------------------------------------------------------------------------
+# The hot path: RNEA on tuples of scalars (3-vectors as (x, y, z), 3×3 matrices as rows).
+# Elementwise scalar code keeps every quantity a plain array over the batch (structure of
+# arrays under ``vmap``), and optimisation barriers after each link stop XLA from
+# duplicating the shared subexpressions into every consumer. Measured on the 2-core CI
+# machine for M and h: 6.0 µs single / 1.9 µs batched per evaluation, against 9.3 / 5.5 µs
+# for the same algorithm on (3,) arrays and 3×3 ``dot``s.
+
+_barrier = jax.lax.optimization_barrier
+
+
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _scl(s, a):
+    return (s * a[0], s * a[1], s * a[2])
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _mvt(M, v):
+    """M v, M given by rows."""
+    return (_dot(M[0], v), _dot(M[1], v), _dot(M[2], v))
+
+
+def _mtvt(M, v):
+    """Mᵀ v, M given by rows."""
+    return (M[0][0] * v[0] + M[1][0] * v[1] + M[2][0] * v[2],
+            M[0][1] * v[0] + M[1][1] * v[1] + M[2][1] * v[2],
+            M[0][2] * v[0] + M[1][2] * v[1] + M[2][2] * v[2])
+
+
+def _mmt(A, B):
+    return tuple(tuple(A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j]
+                       for j in range(3)) for i in range(3))
+
+
+def _t3(x):
+    return (x[0], x[1], x[2])
+
+
+def _t33(X):
+    return tuple(tuple(X[i, j] for j in range(3)) for i in range(3))
+
+
+def _kinematics_t(arm: ArmParams, q):
+    """Tuple form of :func:`arm_kinematics`: rotations (rows) and origins of Σ0..Σ3 in Σb."""
+    cy, sy = jnp.cos(arm.base_yaw), jnp.sin(arm.base_yaw)
+    zero = 0.0 * cy
+    R = [((cy, -sy, zero), (sy, cy, zero), (zero, zero, zero + 1.0))]
+    o = [_t3(jnp.asarray(arm.base_offset, dtype=float))]
+    for i in range(3):
+        ct, st = jnp.cos(q[i]), jnp.sin(q[i])
+        ca, sa = jnp.cos(arm.alpha[i]), jnp.sin(arm.alpha[i])
+        Rl = ((ct, -st * ca, st * sa), (st, ct * ca, -ct * sa), (0.0 * ct, sa + 0.0 * ct,
+                                                                 ca + 0.0 * ct))
+        on = _add(o[-1], _mvt(R[-1], (arm.a[i] * ct, arm.a[i] * st, arm.d[i] + 0.0 * ct)))
+        on, Rn = _barrier((on, _mmt(R[-1], Rl)))
+        o.append(on)
+        R.append(Rn)
+    return R, o
+
+
+def _rnea_t(params: Params, q, v, w, qd, vd, wd, qdd, g_b, payload):
+    """RNEA, eqs (1)–(3), on tuples; the accelerations may carry a trailing axis of
+    directions (one RNEA pass gives h and columns of M)."""
+    R, o = _kinematics_t(params.arm, q)
+    li = link_inertias(params.arm, payload)
+    # outward pass, eq. (1): base, then links (vectors in Σb, inertial derivatives)
+    a0 = _sub(_add(vd, _cross(w, v)), g_b)  # CG acceleration, gravity as a uniform −g
+    a_prev = _add(a0, _add(_cross(wd, o[0]), _cross(w, _cross(w, o[0]))))
+    w_prev, wd_prev = w, wd
+    F, N, rc, r = [], [], [], []
+    for i in range(3):
+        z = (R[i][0][2], R[i][1][2], R[i][2][2])  # joint axis z_{i−1}
+        wi = _add(w_prev, _scl(qd[i], z))
+        wdi = _add(_add(wd_prev, _scl(qdd[i], z)), _scl(qd[i], _cross(w_prev, z)))
+        ri = _sub(o[i + 1], o[i])  # joint point (origin i−1) to origin i
+        ai = _add(a_prev, _add(_cross(wdi, ri), _cross(wi, _cross(wi, ri))))
+        Ri = R[i + 1]
+        rho = _mvt(Ri, _t3(li.c[i]))
+        aci = _add(ai, _add(_cross(wdi, rho), _cross(wi, _cross(wi, rho))))
+        Ic = _t33(li.I[i])
+        Iw = _mvt(Ri, _mvt(Ic, _mtvt(Ri, wi)))
+        Iwd = _mvt(Ri, _mvt(Ic, _mtvt(Ri, wdi)))
+        Fi = _scl(li.m[i], aci)  # eq. (2), F_i
+        Ni = _add(Iwd, _cross(wi, Iw))  # eq. (2), M_i about the COM
+        Fi, Ni, wi, wdi, ai = _barrier((Fi, Ni, wi, wdi, ai))
+        F.append(Fi)
+        N.append(Ni)
+        rc.append(_add(ri, rho))  # joint point to COM
+        r.append(ri)
+        w_prev, wd_prev, a_prev = wi, wdi, ai
+    # inward pass, eq. (3): force f_i and moment n_i (about joint point i−1) on link i
+    f_next = (0.0, 0.0, 0.0)
+    n_next = (0.0, 0.0, 0.0)
+    tau = [None, None, None]
+    for i in (2, 1, 0):
+        f_i = _add(F[i], f_next)
+        n_i = _add(_add(N[i], _cross(rc[i], F[i])), _add(n_next, _cross(r[i], f_next)))
+        f_i, n_i = _barrier((f_i, n_i))
+        tau[i] = _dot(n_i, (R[i][0][2], R[i][1][2], R[i][2][2]))
+        f_next, n_next = f_i, n_i
+    # vehicle, eqs (2)–(3): own inertia plus the arm's reaction at the arm base
+    Ib = _t33(jnp.asarray(params.vehicle.inertia, dtype=float))
+    Fb = _add(_scl(params.vehicle.mass, a0), f_next)
+    Mb = _add(_add(_mvt(Ib, wd), _cross(w, _mvt(Ib, w))), _add(n_next, _cross(o[0], f_next)))
+    return (*Fb, *Mb, *tau)
+
+
+def _rnea_dirs(params: Params, q: Array, nu: Array, acc: Array, g_b: Array,
+               payload: Array | float) -> Array:
+    """RNEA for the accelerations in the columns of ``acc`` (9, n) → (9, n)."""
+    nd = tuple(acc[i] for i in range(9))
+    out = _rnea_t(params, _t3(q), _t3(nu), _t3(nu[3:6]), _t3(nu[6:9]), nd[0:3], nd[3:6],
+                  nd[6:9], _t3(g_b), payload)
+    n = acc.shape[1:]
+    return jnp.stack([jnp.broadcast_to(x, n) for x in out])
+
+
 def rnea(params: Params, q: Array, nu: Array, nudot: Array, g_b: Array,
          payload: Array | float = 0.0) -> Array:
     """Recursive Newton–Euler, eqs (1)–(3): generalised force Q = M ν̇ + h [N, N m].
@@ -129,58 +261,18 @@ def rnea(params: Params, q: Array, nu: Array, nudot: Array, g_b: Array,
     (9,) array [F_b, M_b, τ]: force and moment on the vehicle about its CG in Σb that
     produce ``nudot``, and the joint torques.
     """
-    v, w, qd = nu[0:3], nu[3:6], nu[6:9]
-    vd, wd, qdd = nudot[0:3], nudot[3:6], nudot[6:9]
-    kin = arm_kinematics(params.arm, q)
-    li = link_inertias(params.arm, payload)
+    return _rnea_dirs(params, q, nu, nudot[:, None], g_b, payload)[:, 0]
 
-    # outward pass, eq. (1): base, then links (vectors in Σb, inertial derivatives)
-    a0 = vd + jnp.cross(w, v) - g_b  # classical acceleration of the CG, gravity as −g
-    w_prev, wd_prev, a_prev, o_prev = w, wd, a0 + jnp.cross(wd, kin.o[0]) + jnp.cross(
-        w, jnp.cross(w, kin.o[0])), kin.o[0]
-    F, N, rc, r = [], [], [], []
-    for i in range(3):
-        z = kin.R[i][:, 2]  # joint i axis z_{i-1}
-        wi = w_prev + qd[i] * z
-        wdi = wd_prev + qdd[i] * z + qd[i] * jnp.cross(w_prev, z)
-        ri = kin.o[i + 1] - o_prev  # from joint point (origin i−1) to origin i
-        ai = a_prev + jnp.cross(wdi, ri) + jnp.cross(wi, jnp.cross(wi, ri))
-        Ri = kin.R[i + 1]
-        rho = _mv(Ri, li.c[i])
-        aci = ai + jnp.cross(wdi, rho) + jnp.cross(wi, jnp.cross(wi, rho))
-        Ib = _mm(_mm(Ri, li.I[i]), Ri.T)
-        F.append(li.m[i] * aci)  # eq. (2), F_i
-        N.append(_mv(Ib, wdi) + jnp.cross(wi, _mv(Ib, wi)))  # eq. (2), M_i about the COM
-        rc.append(ri + rho)  # from joint point to COM
-        r.append(ri)
-        w_prev, wd_prev, a_prev, o_prev = wi, wdi, ai, kin.o[i + 1]
 
-    # inward pass, eq. (3): force f_i and moment n_i (about joint point i−1) on link i
-    f_next = jnp.zeros(3)
-    n_next = jnp.zeros(3)
-    tau = []
-    for i in (2, 1, 0):
-        f_i = F[i] + f_next
-        n_i = N[i] + jnp.cross(rc[i], F[i]) + n_next + jnp.cross(r[i], f_next)
-        tau.append(jnp.sum(n_i * kin.R[i][:, 2]))
-        f_next, n_next = f_i, n_i
-    tau = jnp.stack(tau[::-1])
-
-    # vehicle, eq. (2)–(3): own inertia plus the arm's reaction at the arm base
-    mb = params.vehicle.mass
-    Ib = jnp.asarray(params.vehicle.inertia, dtype=float)
-    Fb = mb * a0 + f_next
-    Mb = _mv(Ib, wd) + jnp.cross(w, _mv(Ib, w)) + n_next + jnp.cross(kin.o[0], f_next)
-    return jnp.concatenate([Fb, Mb, tau])
+_DIRS9 = np.concatenate([np.zeros((9, 1)), np.eye(9)], axis=1)
 
 
 def mass_and_bias(params: Params, q: Array, nu: Array, g_b: Array,
                   payload: Array | float = 0.0) -> tuple[Array, Array]:
-    """(M, h) from one RNEA vmapped over ν̇ ∈ {0, e_1, …, e_9}: M e_j = rnea(e_j) − rnea(0)."""
-    acc = jnp.concatenate([jnp.zeros((1, 9)), jnp.eye(9)])
-    out = jax.vmap(lambda nd: rnea(params, q, nu, nd, g_b, payload))(acc)
-    h = out[0]
-    return (out[1:] - h).T, h
+    """(M, h) from one RNEA pass over ν̇ ∈ {0, e_1, …, e_9}: M e_j = rnea(e_j) − rnea(0)."""
+    out = _rnea_dirs(params, q, nu, jnp.asarray(_DIRS9), g_b, payload)
+    h = out[:, 0]
+    return out[:, 1:] - h[:, None], h
 
 
 def mass_matrix(params: Params, q: Array, payload: Array | float = 0.0) -> Array:
@@ -232,14 +324,14 @@ def forward_dynamics_prescribed(params: Params, q: Array, nu: Array, qdd: Array,
     (nudot (9,), tau (3,)): the accelerations (with q̈ = ``qdd``) and the joint torques the
     servos must deliver [N m].
     """
-    # one RNEA pass over ν̇ ∈ {(0, q̈), (e_1, q̈), …, (e_6, q̈)}: columns of M_{·b}
-    acc = jnp.concatenate([jnp.zeros((1, 6)), jnp.eye(6)])
-    out = jax.vmap(lambda a6: rnea(params, q, nu, jnp.concatenate([a6, qdd]), g_b, payload))(acc)
-    r0 = out[0]
-    Mcols = (out[1:] - r0).T  # (9, 6)
+    # one RNEA pass over ν̇ ∈ {(0, q̈), (e_1, q̈), …, (e_6, q̈)}: h and columns of M_{·b}
+    acc = jnp.concatenate([jnp.asarray(_DIRS9[:6, :7]), jnp.broadcast_to(qdd[:, None], (3, 7))])
+    out = _rnea_dirs(params, q, nu, acc, g_b, payload)
+    r0 = out[:, 0]
+    Mcols = out[:, 1:] - r0[:, None]  # (9, 6)
     a6 = solve_spd(Mcols[:6], W_b - r0[:6])
     nudot = jnp.concatenate([a6, qdd])
-    tau = r0[6:] + Mcols[6:] @ a6
+    tau = r0[6:] + jnp.sum(Mcols[6:] * a6[None, :], axis=1)
     return nudot, tau
 
 
