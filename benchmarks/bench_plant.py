@@ -21,7 +21,7 @@ import numpy as np
 
 import tandemarm
 from tandemarm.model.plant import Env, plant
-from tandemarm.sim.integrate import integrate
+from tandemarm.sim.integrate import PLANT_DT, integrate
 from tandemarm.trim import hover_trim
 
 
@@ -45,7 +45,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=4000, help="steps of the single trajectory")
     ap.add_argument("--batch", type=int, default=1024, help="trajectories in the batch")
     ap.add_argument("--batch-steps", type=int, default=100, help="steps of each batched run")
-    ap.add_argument("--dt", type=float, default=0.002, help="RK4 step [s]")
+    ap.add_argument("--dt", type=float, default=PLANT_DT, help="RK4 step [s]")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "plant.json"))
     args = ap.parse_args()

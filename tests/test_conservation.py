@@ -150,8 +150,10 @@ def test_torques_do_work(torque_driven_run):
 def test_wrong_coriolis_is_detected():
     """Negative control: bias forces off by 0.1 % ⇒ momentum drifts far beyond 1e-8 in 1 s."""
     traj = _simulate(_initial_state(), 1.0, 1e-3, coriolis_scale=0.999)
-    lin, ang, _ = (np.asarray(a) for a in _invariants_batch(jnp.asarray(traj), PAYLOAD))
-    d_lin, d_ang = _relative_drift(lin), _relative_drift(ang)
+    (lin0, ang0, _), (lin1, ang1, _) = (_invariants_one(jnp.asarray(traj[k]), PAYLOAD)
+                                        for k in (0, -1))
+    d_lin = float(np.linalg.norm(lin1 - lin0) / np.linalg.norm(lin0))
+    d_ang = float(np.linalg.norm(ang1 - ang0) / np.linalg.norm(ang0))
     print(f"with 0.1 % wrong bias forces, 1 s: linear {d_lin:.2e}, angular {d_ang:.2e}")
     assert max(d_lin, d_ang) > 1e-6, (d_lin, d_ang)
 

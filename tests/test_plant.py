@@ -26,7 +26,14 @@ from tandemarm.model.plant import N_INPUT, N_STATE, Env, aero_wrench, hover_stat
 P = tandemarm.load_params()
 G = P.env.g
 
-_plant = jax.jit(plant, static_argnames="joint_mode")
+_plant_jit = jax.jit(plant, static_argnames="joint_mode")
+
+
+def _plant(params, x, u, env):
+    # always the same call signature and dtypes (one compile, shared with test_trim.py)
+    return _plant_jit(params, x, u, env, joint_mode="torque")
+
+
 _plant_batch = jax.jit(jax.vmap(plant, in_axes=(None, 0, 0, None)))
 _plant_jac = jax.jit(jax.jacfwd(plant, argnums=(1, 2)))
 _forward_dynamics = jax.jit(mb.forward_dynamics)
@@ -70,7 +77,7 @@ def _random_input(rng: np.random.Generator) -> np.ndarray:
 
 
 def _env(rng: np.random.Generator) -> Env:
-    return Env(jnp.asarray(rng.uniform(-2, 2, 3)), jnp.asarray(0.2))
+    return Env(jnp.asarray(rng.uniform(-2, 2, 3)), jnp.asarray(0.2, dtype=float))
 
 
 # ----------------------------------------------------------------------------------------
@@ -99,6 +106,7 @@ def test_plant_vmap_equals_loop():
     assert np.ptp(batch[:, 6]) > 0  # the rows differ
 
 
+@pytest.mark.slow  # compiling the forward-mode Jacobian of the plant takes ~15-20 s
 def test_plant_jacfwd_matches_central_differences():
     """∂f/∂x (18×18) and ∂f/∂u (18×7) by forward AD against central differences."""
     rng = np.random.default_rng(2)
@@ -180,7 +188,7 @@ def test_plant_without_arm_is_rigid_body_under_its_aero_wrench():
     """The plant assembles aero + gravity + rigid body: v̇, ω̇ from the aero wrench alone."""
     rng = np.random.default_rng(5)
     for _ in range(3):
-        x, u, env = _random_state(rng), _random_input(rng), Env(jnp.zeros(3), jnp.asarray(0.0))
+        x, u, env = _random_state(rng), _random_input(rng), Env.calm(0.0)
         u[4:7] = 0.0
         xj, uj = jnp.asarray(x), jnp.asarray(u)
         xdot = np.asarray(_plant(P_NO_ARM, xj, uj, env))

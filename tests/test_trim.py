@@ -13,13 +13,17 @@
   within the vane forces (measured 0.995–1.003 within the vane travel).
 * Symmetry: the arm hanging straight down (q0) needs no roll, pitch or yaw input.
 
-Feasibility (measured; scanning the vane input u_rol over [−3, 3] with u_alt and φ solved
-for the side and vertical forces, the roll moment ṗ never vanishes for |δ| ≤ δ_max = 25°):
+Feasibility (measured by scanning the vane input u_rol over [−3, 3], i.e. |δ| ≤ 60°, with
+u_alt and φ solved for the side and vertical forces, and looking for a zero of the roll
+acceleration ṗ; these postures are symmetric in pitch and yaw):
 
-* (0, 60, −30)° with 0.1 kg needs δ ≈ 30° (past the vanes' 10° stall, on the flat-plate
-  branch) and with 0.5 kg has no solution;
-* (0, 90, −90)° with 0.5 kg has no solution at any vane angle;
-* everything else in ``POSTURES`` × ``PAYLOADS`` trims with |δ| ≤ 8.4°.
+* (0, 60, −30)° with 0.1 kg balances only at δ ≈ 30° > δ_max = 25° (past the vanes' 10°
+  stall, on the flat-plate branch): hover_trim returns it with ``Trim.limits`` naming the
+  vanes; with 0.5 kg it has no solution for |δ| ≤ 60° (TrimError);
+* (0, 90, −90)° with 0.5 kg has no solution for |δ| ≤ 60° (TrimError);
+* everything else in ``POSTURES`` × ``PAYLOADS`` trims with |δ| ≤ 8.4°;
+* the arm straight out sideways, (0, 0, 0)°, balances without payload only at δ ≈ 33°
+  (flagged in ``Trim.limits``).
 """
 
 from __future__ import annotations
@@ -42,12 +46,13 @@ PAYLOADS = [0.0, 0.1, 0.5]  # kg
 # no trim within the actuator limits (module docstring)
 BEYOND_LIMITS = {((0, 60, -30), 0.1), ((0, 60, -30), 0.5), ((0, 90, -90), 0.5)}
 FEASIBLE = [(q, m) for q in POSTURES for m in PAYLOADS if (q, m) not in BEYOND_LIMITS]
-NO_SOLUTION = [((0, 90, -90), 0.5), ((0, 60, -30), 0.5)]  # no trim at any vane angle
+NO_SOLUTION = [((0, 90, -90), 0.5), ((0, 60, -30), 0.5)]  # no balance for |δ| ≤ 60°
 
 _plant = jax.jit(plant, static_argnames="joint_mode")
 
-# hover_trim's first call compiles its residual Jacobian (~25 s on 2 cores)
-pytestmark = pytest.mark.slow
+# hover_trim's first call compiles its residual Jacobian (~25 s on 2 cores): every test that
+# solves a trim is marked slow
+slow = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
@@ -72,6 +77,7 @@ def _ids(cases):
     return [f"q={q}-m={m}" for q, m in cases]
 
 
+@slow
 @pytest.mark.parametrize(("q", "m"), FEASIBLE, ids=_ids(FEASIBLE))
 def test_trim_residual_and_independent_plant_check(trims, q, m):
     """Residual < 1e-9; the plant with torque-driven joints at (x, u) has no acceleration."""
@@ -83,23 +89,28 @@ def test_trim_residual_and_independent_plant_check(trims, q, m):
     assert np.all(tr.x[[0, 1, 2, 5]] == 0) and np.all(tr.x[6:12] == 0) and np.all(tr.x[15:] == 0)
     np.testing.assert_array_equal(tr.u[4:7], tr.joint_torque)
     np.testing.assert_array_equal(tr.u[0:4], tr.ub)
-    xdot = np.asarray(_plant(P, jnp.asarray(tr.x), jnp.asarray(tr.u), Env.calm(m), "torque"))
+    xdot = np.asarray(_plant(P, jnp.asarray(tr.x), jnp.asarray(tr.u), Env.calm(m),
+                             joint_mode="torque"))
     assert np.max(np.abs(xdot[6:12])) < 1e-9, f"vehicle accelerations {xdot[6:12]}"
     assert np.max(np.abs(xdot[15:18])) < 1e-9, f"joint accelerations {xdot[15:18]}"
     assert np.max(np.abs(xdot[0:6])) < 1e-15  # at rest: no position or angle rates
     assert np.max(np.abs(xdot[12:15])) == 0.0
 
 
+@slow
 @pytest.mark.parametrize(("q", "m"), FEASIBLE, ids=_ids(FEASIBLE))
 def test_trim_within_actuator_limits(trims, q, m):
-    """A returned trim is flyable: vanes within ±δ_max, rotor speeds within [Ω_min, Ω_max]."""
+    """These trims are flyable: vanes within ±δ_max, rotors within [Ω_min, Ω_max], servo
+    torques within their stall torque, and the trim reports no exceeded limit."""
     tr = trims[(q, m)]
+    assert tr.limits == ()
     mx = P.mixer
     assert np.all(np.abs(tr.delta) <= mx.delta_max), np.degrees(tr.delta)
     assert np.all((tr.omega >= mx.omega_min) & (tr.omega <= mx.omega_max)), tr.omega
     assert np.all(np.abs(tr.joint_torque) <= P.joint.torque_max), tr.joint_torque
 
 
+@slow
 @pytest.mark.parametrize(("q", "m"), FEASIBLE, ids=_ids(FEASIBLE))
 def test_thrust_carries_weight(trims, q, m):
     """Σ T cos φ cos θ = total weight within 2 % (the vanes' drag and tilted lift)."""
@@ -110,6 +121,7 @@ def test_thrust_carries_weight(trims, q, m):
     assert vertical / weight == pytest.approx(1.0, abs=0.02), (vertical, weight)
 
 
+@slow
 @pytest.mark.parametrize(("q", "m"), FEASIBLE, ids=_ids(FEASIBLE))
 def test_holding_torques_are_gravity_torques(trims, q, m):
     """τ = +∂V/∂q of the arm's potential energy, at the trim attitude (to 1e-12 N m)."""
@@ -120,6 +132,7 @@ def test_holding_torques_are_gravity_torques(trims, q, m):
     np.testing.assert_allclose(tr.joint_torque, dV, rtol=0, atol=1e-12)
 
 
+@slow
 @pytest.mark.parametrize("m", PAYLOADS)
 def test_symmetric_posture_is_level_and_balanced(trims, m):
     """Arm straight down (q0): φ = θ = 0, u_rol = u_pit = u_yaw = 0, four equal rotor speeds."""
@@ -134,6 +147,7 @@ def test_symmetric_posture_is_level_and_balanced(trims, m):
     assert 0.5 < tr.ub[0] < 1.5
 
 
+@slow
 def test_default_posture_is_q0(trims):
     tr = hover_trim(P)
     ref = trims[((0, 90, 0), 0.0)]
@@ -141,12 +155,14 @@ def test_default_posture_is_q0(trims):
     np.testing.assert_allclose(tr.x, ref.x, rtol=0, atol=1e-12)
 
 
+@slow
 def test_payload_raises_thrust(trims):
     """More payload, more rotor speed (same posture)."""
     omega = [float(np.mean(trims[((0, 90, 0), m)].omega)) for m in PAYLOADS]
     assert omega[0] < omega[1] < omega[2]
 
 
+@slow
 @pytest.mark.parametrize(("q", "m"), NO_SOLUTION, ids=_ids(NO_SOLUTION))
 def test_infeasible_posture_raises(q, m):
     """Arm far out sideways with a payload: the vanes cannot hold the roll moment."""
@@ -156,15 +172,21 @@ def test_infeasible_posture_raises(q, m):
     assert "posture" in msg and "residual" in msg, msg
 
 
-def test_trim_beyond_vane_travel_raises():
-    """(0, 60, −30)° with 0.1 kg balances only at δ ≈ 30° > δ_max = 25°: not a trim.
+# balance exists only past the vane travel: (0, 60, −30)° + 0.1 kg at δ ≈ 30°, the arm
+# straight out sideways (0, 0, 0)° at δ ≈ 33° (both past the 10° stall, flat-plate branch)
+PAST_VANE_TRAVEL = [((0, 60, -30), 0.1), ((0, 0, 0), 0.0)]
 
-    ``TrimError``'s contract is "posture or payload beyond what the actuators can balance".
-    """
-    with pytest.raises(TrimError):
-        tr = hover_trim(P, np.radians((0, 60, -30)), 0.1)
-        print(f"returned δ = {np.degrees(tr.delta)} deg (δ_max = "
-              f"{np.degrees(P.mixer.delta_max):g} deg)")
+
+@slow
+@pytest.mark.parametrize(("q", "m"), PAST_VANE_TRAVEL, ids=_ids(PAST_VANE_TRAVEL))
+def test_trim_beyond_vane_travel_is_flagged(q, m):
+    """A balance that needs |δ| > δ_max = 25° is returned with the exceeded limit named."""
+    tr = hover_trim(P, np.radians(q), m)
+    assert tr.residual < 1e-9
+    assert np.all(np.abs(tr.delta) > P.mixer.delta_max), np.degrees(tr.delta)
+    assert len(tr.limits) == 2, tr.limits  # front and rear vanes
+    for text in tr.limits:
+        assert "vanes" in text and "beyond" in text and "25.0 deg" in text, text
 
 
 @pytest.mark.parametrize("m", [-0.1, 0.5 + 1e-6, 0.6, 2.0])

@@ -21,7 +21,9 @@ __all__ = ["Trim", "TrimError", "hover_trim"]
 
 
 class TrimError(RuntimeError):
-    """No hover trim found (posture or payload beyond what the actuators can balance)."""
+    """No hover trim found: Newton's method did not converge (no balance exists for this
+    posture and payload within the model, e.g. an arm held far out sideways with a heavy
+    payload), or the payload is out of range."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,11 @@ def _res_jac(params: Params, z, q, payload):
 
     J, r = jax.jacfwd(f, has_aux=True)(z)
     return r, J
+
+
+@jax.jit
+def _details(params: Params, x, u, payload):
+    return plant_details(params, x, u, Env(jnp.zeros(3), payload), "prescribed")
 
 
 @jax.jit
@@ -100,10 +107,14 @@ def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0
                tol: float = 1e-12, max_iter: int = 50) -> Trim:
     """Hover trim for arm posture ``q`` [rad] (default: initial posture) and ``payload`` [kg].
 
+    A trim that needs more than an actuator can give (rotor speed, vane angle, joint torque)
+    is still returned, with the exceeded limits named in ``Trim.limits``.
+
     Raises
     ------
     TrimError
-        If Newton's method does not reach ``tol`` (residual in m/s² and rad/s²).
+        If Newton's method does not reach ``tol`` (residual in m/s² and rad/s²), or the
+        payload is outside [0, payload_max].
     """
     qq = jnp.asarray(params.arm.q0 if q is None else q, dtype=float)
     pl = jnp.asarray(payload, dtype=float)
@@ -126,7 +137,7 @@ def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0
                         f"iterations (weight {W:.1f} N, posture {np.degrees(qq)} deg)")
     x = np.asarray(hover_state(params, qq).at[3].set(z[4]).at[4].set(z[5]))
     u0 = jnp.concatenate([z[0:4], jnp.zeros(3)])
-    _, aero, tau = plant_details(params, jnp.asarray(x), u0, Env(jnp.zeros(3), pl), "prescribed")
+    _, aero, tau = _details(params, jnp.asarray(x), u0, pl)
     u = np.concatenate([np.asarray(z[0:4]), np.asarray(tau)])
     return Trim(limits=_limits(params, np.asarray(aero.omega), np.asarray(aero.delta),
                                np.asarray(tau)),

@@ -87,7 +87,7 @@ def mixer(params: Params, ub: Array) -> tuple[Array, Array]:
     pit = mx.omega_pit * ub[2]
     yaw = mx.omega_yaw * ub[3]
     omega = jnp.stack([alt + pit + yaw, alt + pit - yaw, alt - pit + yaw, alt - pit - yaw])
-    d = mx.delta_rol * ub[1]
+    d = -mx.delta_rol * ub[1]  # δ > 0 pushes +y below the CG (roll −): u_rol > 0 rolls right
     return omega, jnp.stack([d, d])
 
 

@@ -15,7 +15,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-__all__ = ["SimulationDiverged", "check_finite", "integrate", "rk4_step", "simulate"]
+__all__ = ["PLANT_DT", "SimulationDiverged", "check_finite", "integrate", "rk4_step", "simulate"]
+
+
+PLANT_DT = 0.005
+"""Default plant step [s]. With inputs held over a 10 ms controller period, RK4 at 5 ms stays
+within 2e-8 (any state, SI units) of a 0.16 ms reference over 2 s of open-loop hover
+(benchmarks/step_convergence.py, docs/model.md "Plant step size")."""
 
 
 class SimulationDiverged(RuntimeError):
