@@ -71,10 +71,11 @@ def main() -> None:
         def f(x, u, mode=mode):
             return plant(p, x, u, env, mode)
 
-        # plant evaluations: a scan of evaluations (no dispatch overhead per call)
+        # plant evaluations: a scan of evaluations (no dispatch overhead per call); the state
+        # depends on the carry so that nothing can be hoisted out of the loop
         def evals(x, us, f=f):
             def body(c, u):
-                return c + 1e-9 * f(x, u), None
+                return c + 1e-9 * f(x + 1e-12 * c, u), None
             return jax.lax.scan(body, jnp.zeros_like(x), us)[0]
 
         ev, t_c_eval = _compile(evals, x0, us)

@@ -1,7 +1,8 @@
 """The ``tandemarm`` command line: subcommands mirror the pipeline.
 
-Implemented so far: ``trim`` (hover trim of the nonlinear model) and ``reproduce`` (the
-project's main job; for now the hover trims of the reference postures, written to files).
+Implemented so far: ``trim`` (hover trim of the nonlinear model), ``linearize`` (hover
+Jacobians, eqs 16–17) and ``reproduce`` (the project's main job; for now the hover trims of the
+reference postures, written to files).
 """
 
 from __future__ import annotations
@@ -105,6 +106,39 @@ def _cmd_trim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fmt_matrix(M: np.ndarray, rows: tuple[str, ...], cols: tuple[str, ...]) -> str:
+    head = " " * 8 + "".join(f"{c:>10}" for c in cols)
+    lines = [head] + [f"{r:>8}" + "".join(f"{v:10.4f}" for v in row)
+                      for r, row in zip(rows, M, strict=True)]
+    return "\n".join(lines)
+
+
+def _cmd_linearize(args: argparse.Namespace) -> int:
+    from tandemarm.linearize import INPUT_NAMES, STATE_NAMES, linearize_hover
+    from tandemarm.params import load_params
+
+    params = load_params(args.config)
+    m = linearize_hover(params, _posture(args.posture), args.payload)
+    ev = m.eigenvalues
+    ev = ev[np.lexsort((ev.imag, ev.real))]
+    if args.json:
+        print(json.dumps({"states": STATE_NAMES, "inputs": INPUT_NAMES, "A": m.A.tolist(),
+                          "B": m.B.tolist(), "eigenvalues_real": ev.real.tolist(),
+                          "eigenvalues_imag": ev.imag.tolist(),
+                          "trim": _trim_record(m.trim, params)}, indent=2))
+        return 0
+    print(f"hover linearisation (eqs 16-17), posture {np.degrees(m.trim.x[12:15]).round(3)} deg, "
+          f"payload {m.trim.payload:g} kg; x_b = [u v w p q r phi theta psi], SI units")
+    print("A =")
+    print(_fmt_matrix(m.A, STATE_NAMES, STATE_NAMES))
+    print("B =")
+    print(_fmt_matrix(m.B, STATE_NAMES, INPUT_NAMES))
+    print("eigenvalues of A [1/s]:")
+    for e in ev:
+        print(f"  {e.real:+.5f} {e.imag:+.5f}j")
+    return 0
+
+
 REFERENCE_TRIMS = (  # (posture [deg], payload [kg]) reported by `reproduce`
     ((0.0, 90.0, 0.0), 0.0),
     ((0.0, 90.0, 0.0), 0.1),
@@ -146,6 +180,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--payload", type=float, default=0.0, help="grasped mass [kg] (0..0.5)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(fn=_cmd_trim)
+    p = sub.add_parser("linearize", help="hover Jacobians A, B (eqs 16-17) and eigenvalues")
+    p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
+    p.add_argument("--posture", help="arm joint angles q1,q2,q3 in degrees (default 0,90,0)")
+    p.add_argument("--payload", type=float, default=0.0, help="grasped mass [kg] (0..0.5)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    p.set_defaults(fn=_cmd_linearize)
     p = sub.add_parser("reproduce", help="the main job: everything reproduced so far, to files")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
     p.add_argument("--out", default="out", help="output directory (default: out/)")

@@ -97,6 +97,7 @@ class DuctParams:
     tip_clearance: float = _f("m", 0.0, 0.1)  # σ; rotor radius R = D/2 − σ
     x: np.ndarray = _f("m", -5.0, 5.0, shape=(2,))  # duct centres on x_b (front, rear)
     z: float = _f("m", -2.0, 2.0)  # duct centre height on z_b (down positive)
+    z_lip: float = _f("m", -1.0, 1.0)  # ram-drag point (inlet lip) relative to the duct centre
     k_t: float = _f("-", 0.0, 1.0)  # flow-deflection factor, eq. (7)
     k_duct: float = _f("-", 0.0, 3.0)  # duct thrust augmentation, eq. (8)
     k_ram: float = _f("-", 0.0, 1.0)  # fraction of edgewise momentum removed (ram drag)

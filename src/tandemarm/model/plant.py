@@ -113,7 +113,10 @@ def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) 
         # vanes in the exit flow: axial W_e, lateral air velocity of the deflected stream
         Fv = vane_force(params, d, -st.kappa * vv[1], st.We)
         Fk = st.force + Fv
-        Mk = st.moment + jnp.cross(rd, st.force) + jnp.cross(rv, Fv)
+        # thrust acts at the duct centre, the momentum (ram) drag at the inlet lip
+        F_ram = st.force.at[2].set(0.0)
+        Mk = (st.moment + jnp.cross(rd, st.force) + jnp.cross(rv, Fv)
+              + jnp.cross(jnp.array([0.0, 0.0, params.duct.z_lip]), F_ram))
         return Fk, Mk, st.T, jnp.stack([st.Q1, st.Q2]), st.residual
 
     Fk, Mk, thrust, torque, resid = jax.vmap(one_duct)(om_u, om_l, Va, Vv, delta, r_d, r_v)
