@@ -24,8 +24,8 @@ cone in the free-stream velocity); there the flow direction is taken as axial (�
 the limit of a free stream small against the rotors' axial inflow, so that the hover
 Jacobian exists and is that of near-axial perturbations.
 
-The solve is closed-form except for one scalar Newton iteration for the upper disc flow
-in edgewise flight (a fixed, small number of steps from the axial closed form).
+The solve is closed-form except for one scalar Newton iteration for the disc flow in
+edgewise flight (``NEWTON_STEPS`` = 4 fixed steps from the axial closed form).
 """
 
 from __future__ import annotations
@@ -40,9 +40,11 @@ from tandemarm.params import Params
 
 __all__ = ["NEWTON_STEPS", "DuctState", "blade_element", "ducted_fan", "inflow"]
 
-NEWTON_STEPS = 6
-"""Newton steps on the upper-disc energy balance; converged to round-off over the envelope
-(tests/test_ducted_fan.py checks the residual)."""
+NEWTON_STEPS = 4
+"""Newton steps on the disc-flow energy balance from the axial closed-form root. Measured over
+20,000 random states (|V| ≤ 12 m/s in any direction, 0.3–1.0 ω_max): max normalised residual
+3e-5 after 2 steps, 1e-9 after 3, 3.7e-15 (round-off) after 4; tests/test_ducted_fan.py
+checks it over the envelope."""
 
 _TINY = 1e-12  # [m²/s²] or [N] floors that only act at exactly zero flow (stopped rotors)
 
