@@ -1,8 +1,8 @@
 """The ``tandemarm`` command line: subcommands mirror the pipeline.
 
 Implemented so far: ``trim`` (hover trim of the nonlinear model), ``linearize`` (hover
-Jacobians, eqs 16–17) and ``reproduce`` (the project's main job; for now the hover trims of the
-reference postures, written to files).
+Jacobians, eqs 16–17), ``audit`` (printed matrices, model against eq. 19) and ``reproduce``
+(the project's main job; for now the hover trims of the reference postures, written to files).
 """
 
 from __future__ import annotations
@@ -139,6 +139,56 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_audit(args: argparse.Namespace) -> int:
+    from tandemarm.audit import printed_controller_checks, render_markdown
+    from tandemarm.calibrate import calibrate, compare_with_published
+    from tandemarm.params import load_params
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print("[1/3] printed model and controller (eqs 19, 24, 28)", flush=True)
+    checks = printed_controller_checks()
+    params = load_params(args.config)
+    print("[2/3] our hover Jacobian against eq. (19)", flush=True)
+    comparison = compare_with_published(params)
+    cal = None
+    if not args.no_calibrate:
+        print("[3/3] grey-box calibration (each step re-trims the nonlinear model; ~1 min)",
+              flush=True)
+        cal = calibrate(params, progress=lambda k, c: print(f"  evaluation {k}: cost {c:.4g}",
+                                                             flush=True) if k % 20 == 0 else None)
+    md = render_markdown(checks, comparison, cal)
+    (out / "audit.md").write_text(md)
+    (out / "audit.json").write_text(json.dumps(_jsonable({
+        "printed": checks, "comparison": comparison,
+        "calibration": None if cal is None else {
+            k: getattr(cal, k) for k in ("names", "initial", "fitted", "targets", "paper",
+                                         "model_initial", "model_fitted", "cost_initial",
+                                         "cost_fitted", "evaluations", "seconds", "at_bound")},
+    }), indent=2))
+    print(md)
+    print(f"wrote {out / 'audit.md'} and {out / 'audit.json'}")
+    return 0
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        if np.iscomplexobj(x):
+            return {"real": x.real.tolist(), "imag": x.imag.tolist()}
+        return x.tolist()
+    if isinstance(x, complex | np.complexfloating):
+        return {"real": float(np.real(x)), "imag": float(np.imag(x))}
+    if isinstance(x, np.floating | np.integer | np.bool_):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return str(x)
+    return x
+
+
 REFERENCE_TRIMS = (  # (posture [deg], payload [kg]) reported by `reproduce`
     ((0.0, 90.0, 0.0), 0.0),
     ((0.0, 90.0, 0.0), 0.1),
@@ -186,6 +236,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--payload", type=float, default=0.0, help="grasped mass [kg] (0..0.5)")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
     p.set_defaults(fn=_cmd_linearize)
+    p = sub.add_parser("audit", help="checks of the printed matrices, our model against "
+                                     "eq. (19), grey-box calibration")
+    p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
+    p.add_argument("--out", default="out/audit", help="output directory (default: out/audit)")
+    p.add_argument("--no-calibrate", action="store_true", help="skip the grey-box fit")
+    p.set_defaults(fn=_cmd_audit)
     p = sub.add_parser("reproduce", help="the main job: everything reproduced so far, to files")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
     p.add_argument("--out", default="out", help="output directory (default: out/)")

@@ -1,0 +1,152 @@
+"""``tandemarm audit``: every figure of the printed-model checks, computed.
+
+Three parts, each a pure function returning plain data (the CLI renders them):
+
+* :func:`printed_controller_checks` — eq. (19) and (28) as printed and in the two candidate
+  corrections of K_f: open-loop eigenvalues, the eigenvalues and spectral abscissa of the
+  inner closed loop A_ad = A − B(K_b + K_f C) under the control law (24), DC tracking of r_b,
+  and loop-at-a-time / disk margins at the plant input;
+* :func:`calibrate.compare_with_published` — our hover Jacobian next to eq. (19);
+* :func:`calibrate.calibrate` — the grey-box fit of the open parameters.
+
+docs/paper-audit.md is kept by hand; every number it quotes under "tandemarm audit" is
+recomputed here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tandemarm import published
+from tandemarm.control.analysis import hinf_norm, loop_margins, spectral_abscissa
+
+__all__ = ["VARIANTS", "printed_controller_checks", "render_markdown"]
+
+VARIANTS = ("printed", "swap_columns_13", "swap_rows_13")
+
+
+def _sorted(ev: np.ndarray) -> np.ndarray:
+    return ev[np.lexsort((ev.imag, ev.real))]
+
+
+def _variant_checks(variant: str) -> dict:
+    import control
+
+    A, B, C, Kb = published.A, published.B, published.C, published.KB
+    Kf = published.kf_variant(variant)
+    Kx = Kb + Kf @ C
+    Acl = A - B @ Kx
+    ev = _sorted(np.linalg.eigvals(Acl))
+    sa = spectral_abscissa(Acl)
+    out = {"variant": variant, "eigenvalues": ev, "spectral_abscissa": sa,
+           "stable": bool(sa < 0)}
+    if sa < 0:
+        # DC gain r_b → y_b of the inner loop: C (−A_cl)⁻¹ B K_f (identity = exact tracking)
+        out["dc_tracking"] = C @ np.linalg.solve(-Acl, B @ Kf)
+        # and at 0.1 rad/s, above the near-integrator of the ψ feedback (see the report)
+        out["tracking_0p1"] = np.abs(C @ np.linalg.solve(0.1j * np.eye(9) - Acl, B @ Kf))
+        # the slowest mode sets the settling of the loop and the P of eq. (34)
+        out["slowest_mode"] = ev[np.argmax(ev.real)]
+        inner = published.inner_closed_loop(Kb, Kf)
+        out["hinf_r_to_y"] = hinf_norm(inner[:4, :])[0]
+    # loop broken at the plant input: L = (K_b + K_f C)(sI − A)⁻¹ B
+    L = control.ss(A, B, Kx, np.zeros((4, 4)), inputs=list(published.INPUT_NAMES),
+                   outputs=list(published.INPUT_NAMES))
+    if sa < 0:
+        m = loop_margins(L, names=list(published.INPUT_NAMES))
+        out["margins"] = [{"channel": ch.name, "gm_upper_db": ch.gm_upper_db,
+                           "gm_lower_db": ch.gm_lower_db, "pm_deg": ch.pm_deg,
+                           "disk_alpha": ch.disk_alpha, "disk_gm_db": ch.disk_gm_db,
+                           "disk_pm_deg": ch.disk_pm_deg,
+                           "gain_crossovers_rad_s": ch.gain_crossover_freqs.tolist(),
+                           "phase_crossovers_rad_s": ch.phase_crossover_freqs.tolist()}
+                          for ch in m.channels]
+    return out
+
+
+def printed_controller_checks() -> dict:
+    """Checks of the printed A, B (eq. 19) and K_b, K_f (eq. 28), for each K_f reading."""
+    A = published.A
+    return {
+        "open_loop_eigenvalues": _sorted(np.linalg.eigvals(A)),
+        "open_loop_spectral_abscissa": spectral_abscissa(A),
+        "variants": [_variant_checks(v) for v in VARIANTS],
+    }
+
+
+def _c(z: complex) -> str:
+    z = complex(z)
+    return f"{z.real:+.4f}" if abs(z.imag) < 5e-5 else f"{z.real:+.4f}{z.imag:+.4f}j"
+
+
+def render_markdown(checks: dict, comparison: dict | None = None,
+                    calibration=None) -> str:
+    """A readable report of the audit figures (Markdown)."""
+    L = ["# tandemarm audit", "",
+         "Computed by `tandemarm audit`; docs/paper-audit.md explains each finding.", "",
+         "## Printed model and controller (eqs 19, 24, 28)", "",
+         "Open-loop eigenvalues of A (eq. 19): "
+         + ", ".join(_c(e) for e in checks["open_loop_eigenvalues"]), ""]
+    for v in checks["variants"]:
+        L.append(f"### K_f reading: `{v['variant']}`")
+        L.append("")
+        L.append("- eigenvalues of A_ad = A − B(K_b + K_f C): "
+                 + ", ".join(_c(e) for e in v["eigenvalues"]))
+        L.append(f"- spectral abscissa {v['spectral_abscissa']:+.6g} 1/s: "
+                 + ("Hurwitz" if v["stable"] else "**not Hurwitz: the printed loop is "
+                                                   "unstable**"))
+        if v["stable"]:
+            dc = np.asarray(v["dc_tracking"])
+            L.append(f"- DC tracking r_b → y_b (identity is exact tracking): diagonal "
+                     f"{np.round(np.diag(dc), 4).tolist()}, largest off-diagonal "
+                     f"{np.abs(dc - np.diag(np.diag(dc))).max():.4f}")
+            t01 = np.asarray(v["tracking_0p1"])
+            L.append(f"- |r_b → y_b| at 0.1 rad/s: diagonal {np.round(np.diag(t01), 4).tolist()}, "
+                     f"largest off-diagonal {np.abs(t01 - np.diag(np.diag(t01))).max():.4f} (the "
+                     "yaw-rate loop has a near-integrator from the tiny ψ gains of K_b, so its "
+                     "DC gain is 0 and the DC off-diagonals are large)")
+            L.append(f"- slowest mode {_c(v['slowest_mode'])} 1/s; "
+                     f"‖T_r→y‖∞ = {v['hinf_r_to_y']:.4f}")
+            L.append("")
+            L.append("| channel | GM up [dB] | GM down [dB] | PM [deg] | disk α | disk GM [dB] "
+                     "| disk PM [deg] |")
+            L.append("|---|---|---|---|---|---|---|")
+            for m in v["margins"]:
+                L.append(f"| {m['channel']} | {m['gm_upper_db']:.2f} | {m['gm_lower_db']:.2f} "
+                         f"| {m['pm_deg']:.1f} | {m['disk_alpha']:.3f} | {m['disk_gm_db']:.2f} "
+                         f"| {m['disk_pm_deg']:.1f} |")
+        L.append("")
+    if comparison is not None:
+        L += ["## Our hover Jacobian against eq. (19)", "",
+              "| entry | ours | eq. (19) |", "|---|---|---|"]
+        names = comparison["states"]
+        for i, r in enumerate(names):
+            for j, c in enumerate(names):
+                a, b = comparison["A_model"][i, j], comparison["A_paper"][i, j]
+                if abs(a) > 1e-6 or abs(b) > 1e-6:
+                    L.append(f"| A({r}, {c}) | {a:+.4f} | {b:+.4f} |")
+        for i, r in enumerate(names):
+            for j, c in enumerate(comparison["inputs"]):
+                a, b = comparison["B_model"][i, j], comparison["B_paper"][i, j]
+                if abs(a) > 1e-6 or abs(b) > 1e-6:
+                    L.append(f"| B({r}, {c}) | {a:+.4f} | {b:+.4f} |")
+        L += ["", "Eigenvalues, ours: " + ", ".join(_c(e) for e in _sorted(
+            comparison["eig_model"])), "",
+              "Eigenvalues, eq. (19): " + ", ".join(_c(e) for e in _sorted(
+                  comparison["eig_paper"])), ""]
+    if calibration is not None:
+        cr = calibration
+        L += ["## Grey-box calibration to eq. (19)", "",
+              f"{cr.evaluations} model evaluations (trim + linearisation each), "
+              f"{cr.seconds:.1f} s; cost ½Σ(relative residual)² {cr.cost_initial:.4g} → "
+              f"{cr.cost_fitted:.4g}.", "",
+              "| parameter | initial | fitted | bounds |", "|---|---|---|---|"]
+        for n, a, b, lo, hi in zip(cr.names, cr.initial, cr.fitted, *cr.bounds, strict=True):
+            flag = " (at bound)" if n in cr.at_bound else ""
+            L.append(f"| {n} | {a:.4g} | {b:.4g}{flag} | [{lo:.4g}, {hi:.4g}] |")
+        L += ["", "| target | eq. (19) | initial model | fitted model |", "|---|---|---|---|"]
+        for n, p, a, b in zip(cr.targets, cr.paper, cr.model_initial, cr.model_fitted,
+                              strict=True):
+            L.append(f"| {n} | {p:+.4f} | {a:+.4f} | {b:+.4f} |")
+        L.append("")
+    return "\n".join(L)
