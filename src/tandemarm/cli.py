@@ -171,6 +171,66 @@ def _cmd_audit(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_design(args: argparse.Namespace) -> int:
+    from tandemarm import published
+    from tandemarm.control.analysis import loop_margins
+    from tandemarm.control.hinf import loop_transfer, paper_disturbance_matrix, synthesize
+
+    if args.model == "published":
+        A, B = published.A, published.B
+        source = "eq. (19) as printed"
+    else:
+        from tandemarm.linearize import linearize_hover
+        from tandemarm.params import load_params
+
+        params = load_params(args.config)
+        if args.model == "calibrated":
+            from tandemarm.calibrate import calibrate
+
+            print("calibrating the open parameters to eq. (19) ...", flush=True)
+            params = calibrate(params).params
+        print("trim and linearise the nonlinear model ...", flush=True)
+        m = linearize_hover(params)
+        A, B = m.A, m.B
+        source = f"tandemarm hover Jacobian ({args.model})"
+    print(f"structured H-inf synthesis on {source}: {args.starts} starts", flush=True)
+    res = synthesize(A, B, published.C, n_starts=args.starts, seed=args.seed,
+                     outer_states=("psi",), Bf=paper_disturbance_matrix(),
+                     state_names=published.STATE_NAMES)
+    # margins of the inner loop without ψ (left to the outer PD loop: its column of A is zero,
+    # so it is a pure integrator outside the inner loop)
+    keep = [i for i, n in enumerate(published.STATE_NAMES) if n != "psi"]
+    L = loop_transfer(A[np.ix_(keep, keep)], B[keep], published.C[:, keep], res.Kb[:, keep],
+                      res.Kf, input_names=published.INPUT_NAMES)
+    mg = loop_margins(L, names=list(published.INPUT_NAMES))
+    summary = {
+        "model": args.model, "source": source, "A": A, "B": B, "Kb": res.Kb, "Kf": res.Kf,
+        "gamma": res.gamma, "gamma_full_order": res.gamma_full, "ratio": res.ratio,
+        "norms": res.norms, "constraints_met": res.constraints_met,
+        "poles": res.poles, "time_s": res.time_s, "n_starts": res.n_starts,
+        "margins": [{"channel": c.name, "pm_deg": c.pm_deg, "gm_upper_db": c.gm_upper_db,
+                     "gm_lower_db": c.gm_lower_db, "disk_alpha": c.disk_alpha,
+                     "disk_gm_db": c.disk_gm_db, "disk_pm_deg": c.disk_pm_deg}
+                    for c in mg.channels],
+        "multiloop_disk_alpha": mg.multiloop_disk_alpha,
+        "closed_loop_stable": mg.closed_loop_stable,
+    }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(_jsonable(summary), indent=2))
+    print(f"gamma = {res.gamma:.4f} (full-order bound {res.gamma_full:.4f}, ratio "
+          f"{res.ratio:.4f}); {res.time_s:.1f} s")
+    for k, v in res.norms.items():
+        print(f"  {k:<28} {v:.4f}  {'met' if res.constraints_met[k] else 'NOT met'}")
+    print("  margins at the plant input (loop at a time):")
+    for c in mg.channels:
+        print(f"    {c.name:<6} PM {c.pm_deg:6.1f} deg  GM +{c.gm_upper_db:.1f}/"
+              f"{c.gm_lower_db:.1f} dB  disk alpha {c.disk_alpha:.3f} "
+              f"(+-{c.disk_gm_db:.1f} dB, +-{c.disk_pm_deg:.1f} deg)")
+    print(f"wrote {out}")
+    return 0
+
+
 def _jsonable(x):
     if isinstance(x, dict):
         return {k: _jsonable(v) for k, v in x.items()}
@@ -242,6 +302,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/audit", help="output directory (default: out/audit)")
     p.add_argument("--no-calibrate", action="store_true", help="skip the grey-box fit")
     p.set_defaults(fn=_cmd_audit)
+    p = sub.add_parser("design", help="structured H-inf inner loop (eqs 21-27) for a model")
+    p.add_argument("--model", choices=("published", "ours", "calibrated"), default="published",
+                   help="plant: eq. (19) as printed, our hover Jacobian, or ours calibrated")
+    p.add_argument("--config", help="TOML parameter file (for --model ours/calibrated)")
+    p.add_argument("--starts", type=int, default=10, help="optimizer starts (default 10)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="out/controller.json", help="controller file to write")
+    p.set_defaults(fn=_cmd_design)
     p = sub.add_parser("reproduce", help="the main job: everything reproduced so far, to files")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
     p.add_argument("--out", default="out", help="output directory (default: out/)")

@@ -1,0 +1,62 @@
+"""The `tandemarm` command line: each subcommand runs and writes what it says."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tandemarm.cli import main
+
+
+@pytest.mark.slow
+def test_trim_json(capsys):
+    assert main(["trim", "--posture", "0,90,0", "--payload", "0.1", "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert rec["residual"] < 1e-9
+    rpm = list(rec["rotor_speed_rpm"].values())
+    assert 1000 < min(rpm) <= max(rpm) < 8000
+    thrust = sum(rec["duct_thrust_N"].values())
+    assert thrust == pytest.approx(rec["weight_N"], rel=0.02)
+
+
+def test_bad_config_is_a_clear_error(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[duct]\nk_tt = 0.4\n")
+    assert main(["trim", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "duct.k_tt" in err and "k_t" in err
+
+
+def test_bad_posture_is_a_clear_error():
+    with pytest.raises(SystemExit, match="three angles"):
+        main(["trim", "--posture", "0,90"])
+
+
+@pytest.mark.slow
+def test_linearize_json(capsys):
+    assert main(["linearize", "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    A = np.array(rec["A"])
+    assert A.shape == (9, 9) and np.array(rec["B"]).shape == (9, 4)
+    ev = np.array(rec["eigenvalues_real"]) + 1j * np.array(rec["eigenvalues_imag"])
+    np.testing.assert_allclose(np.sort(ev.real), np.sort(np.linalg.eigvals(A).real), atol=1e-9)
+
+
+@pytest.mark.slow
+def test_design_writes_a_controller_that_meets_what_it_reports(tmp_path, capsys):
+    out = tmp_path / "ctl.json"
+    assert main(["design", "--starts", "3", "--out", str(out)]) == 0
+    rec = json.loads(out.read_text())
+    for k, v in rec["norms"].items():
+        assert rec["constraints_met"][k] == (v < 1)
+    Kb, Kf = np.array(rec["Kb"]), np.array(rec["Kf"])
+    A, B = np.array(rec["A"]), np.array(rec["B"])
+    C = np.zeros((4, 9))
+    C[[0, 1, 2, 3], [0, 1, 2, 5]] = 1.0
+    keep = [0, 1, 2, 3, 4, 5, 6, 7]  # ψ is closed by the outer loop
+    Acl = (A - B @ (Kb + Kf @ C))[np.ix_(keep, keep)]
+    assert np.linalg.eigvals(Acl).real.max() < 0
+    for m in rec["margins"]:
+        assert float(m["pm_deg"]) >= 45 and float(m["disk_gm_db"]) >= 6  # "inf" in JSON
