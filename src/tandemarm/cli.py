@@ -203,7 +203,14 @@ def _cmd_design(args: argparse.Namespace) -> int:
     L = loop_transfer(A[np.ix_(keep, keep)], B[keep], published.C[:, keep], res.Kb[:, keep],
                       res.Kf, input_names=published.INPUT_NAMES)
     mg = loop_margins(L, names=list(published.INPUT_NAMES))
+    from tandemarm.control.pd import AXES, tune_pd
+
+    print("tuning the outer PD loop on x, y, z, psi (ITAE, overshoot and effort bounds) ...",
+          flush=True)
+    outer = tune_pd(A, B, published.C, res.Kb, res.Kf)
     summary = {
+        "outer_pd": {"axes": AXES, "kp": outer.kp, "kd": outer.kd, "tau_d_s": outer.tau_d,
+                     "step": {a: vars(m) for a, m in outer.metrics.items()}},
         "model": args.model, "source": source, "A": A, "B": B, "Kb": res.Kb, "Kf": res.Kf,
         "gamma": res.gamma, "gamma_full_order": res.gamma_full, "ratio": res.ratio,
         "norms": res.norms, "constraints_met": res.constraints_met,
@@ -227,6 +234,11 @@ def _cmd_design(args: argparse.Namespace) -> int:
         print(f"    {c.name:<6} PM {c.pm_deg:6.1f} deg  GM +{c.gm_upper_db:.1f}/"
               f"{c.gm_lower_db:.1f} dB  disk alpha {c.disk_alpha:.3f} "
               f"(+-{c.disk_gm_db:.1f} dB, +-{c.disk_pm_deg:.1f} deg)")
+    print("  outer PD (r_b = kp e - kd s/(tau s+1) p):")
+    for i, a in enumerate(AXES):
+        m = outer.metrics[a]
+        print(f"    {a:<4} kp {outer.kp[i]:.3f} kd {outer.kd[i]:.3f}  rise {m.rise_time_s:.2f} s "
+              f"settling {m.settling_time_s:.2f} s overshoot {m.overshoot_pct:.1f} %")
     print(f"wrote {out}")
     return 0
 

@@ -1,0 +1,166 @@
+"""Outer PD position loop on x, y, z, ψ around the inner H∞ loop (paper Fig. 12, eq. 28).
+
+The outer loop turns position and heading errors into the inner loop's references
+r_b = [u_ref v_ref w_ref r_ref] (eq. 21):
+
+    r_b = k_p (p_ref − p) − k_d s/(τ_d s + 1) p,   p = [x y z ψ]
+
+i.e. the PD of eq. (28), k_p + k_d s, on the loop, with the derivative acting on the measured
+position rather than on the error (the same loop transfer, no derivative kick at reference
+steps: with the error form a 1 m step would command u_alt ≈ 4, far beyond the actuators),
+
+with the kinematics of eq. (1) linearised at hover (ṗ = R_b v_b ≈ v_b at ψ = 0; the CLI's
+simulation applies the full rotation). The printed PD of eq. (28) is a pure derivative
+(improper); ``tau_d`` is its filter time constant (not given in the paper; default 0.05 s,
+a decade above the 2–3 rad/s outer-loop crossover).
+
+:func:`tune_pd` tunes the gains by optimisation after the inner loop, as the paper says:
+for each axis, minimise the ITAE of a unit step of that axis in the full linear closed loop
+(all four axes closed), with penalties on overshoot above ``max_overshoot`` and on the
+peak actuator command |Δu_b| beyond ``u_max`` (the same travel bounds as the H∞ effort
+weight W_u: without them the ITAE drives the bandwidth up without limit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import scipy.optimize
+
+__all__ = ["AXES", "OuterLoop", "StepMetrics", "outer_closed_loop", "peak_command",
+           "step_metrics", "tune_pd"]
+
+AXES = ("x", "y", "z", "psi")
+TAU_D = 0.05  # s, derivative filter of the PD (module docstring)
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """Unit-step figures of one axis."""
+
+    rise_time_s: float  # 10 % → 90 %
+    settling_time_s: float  # last entry into ±2 %
+    overshoot_pct: float
+    steady_state_error: float
+    itae: float
+
+
+@dataclass(frozen=True)
+class OuterLoop:
+    """Tuned outer PD gains and the figures of the closed loop."""
+
+    kp: np.ndarray  # (4,) [1/s] (velocity reference per metre; yaw-rate per rad)
+    kd: np.ndarray  # (4,) [-]
+    tau_d: float
+    metrics: dict[str, StepMetrics]
+    system: control.StateSpace  # p_ref (4) → [p (4), Δu_b (4)]
+
+
+def outer_closed_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, Kb: np.ndarray,
+                      Kf: np.ndarray, kp, kd, tau_d: float = TAU_D) -> control.StateSpace:
+    """Linear closed loop p_ref → [p = (x y z ψ), Δu_b] of inner loop (eq. 24) and outer PD.
+
+    ``A, B`` are the 9-state hover model (x_b = [u v w p q r φ θ ψ]); ``C`` selects
+    y_b = [u v w r]. States: x_b (9), earth position (3), PD filter states (4).
+    """
+    A, B, C = np.asarray(A, float), np.asarray(B, float), np.asarray(C, float)
+    kp, kd = np.asarray(kp, float) * np.ones(4), np.asarray(kd, float) * np.ones(4)
+    if tau_d <= 0:
+        raise ValueError(f"tau_d = {tau_d} s: must be > 0")
+    n = 9
+    Kx = np.asarray(Kb, float) + np.asarray(Kf, float) @ C
+    Kf = np.asarray(Kf, float)
+    # X = [x_b, p]; ṗ = [u v w]
+    A12 = np.zeros((12, 12))
+    A12[:n, :n] = A
+    A12[n:, 0:3] = np.eye(3)
+    B12 = np.vstack([B, np.zeros((3, 4))])
+    Mpos = np.zeros((4, 12))
+    Mpos[0:3, n:] = np.eye(3)
+    Mpos[3, 8] = 1.0  # ψ
+    KP = np.diag(kp)
+    KD = np.diag(kd / tau_d)
+    # derivative on the measurement: D = k_d s/(τ s + 1) p = (k_d/τ)(p − z), ż = (p − z)/τ
+    # r_b = K_P (p_ref − Mpos X) − K_D (Mpos X − z) ;  u_b = K_f r_b − Kx x_b
+    KxX = np.hstack([Kx, np.zeros((4, 3))])
+    Ku_X = -Kf @ (KP + KD) @ Mpos - KxX
+    Ku_z = Kf @ KD
+    Ku_r = Kf @ KP
+    Acl = np.zeros((16, 16))
+    Acl[:12, :12] = A12 + B12 @ Ku_X
+    Acl[:12, 12:] = B12 @ Ku_z
+    Acl[12:, :12] = Mpos / tau_d
+    Acl[12:, 12:] = -np.eye(4) / tau_d
+    Bcl = np.vstack([B12 @ Ku_r, np.zeros((4, 4))])
+    Ccl = np.vstack([np.hstack([Mpos, np.zeros((4, 4))]), np.hstack([Ku_X, Ku_z])])
+    Dcl = np.vstack([np.zeros((4, 4)), Ku_r])
+    return control.ss(Acl, Bcl, Ccl, Dcl, inputs=[f"{a}_ref" for a in AXES],
+                      outputs=[*AXES, "u_alt", "u_rol", "u_pit", "u_yaw"],
+                      name="outer_loop")
+
+
+def peak_command(sys: control.StateSpace, axis: int, t_final: float = 15.0,
+                 n: int = 1501) -> np.ndarray:
+    """Peak |Δu_b| (4,) over a unit step of ``axis`` (outputs 4..7 of the closed loop)."""
+    t = np.linspace(0.0, t_final, n)
+    out = np.asarray(control.step_response(sys, T=t, input=axis).outputs)
+    return np.abs(out[4:8].reshape(4, -1)).max(axis=1)
+
+
+def step_metrics(sys: control.StateSpace, axis: int, t_final: float = 15.0,
+                 n: int = 3001) -> StepMetrics:
+    """Unit step of input ``axis`` → output ``axis`` of ``sys``."""
+    t = np.linspace(0.0, t_final, n)
+    resp = control.step_response(sys, T=t, input=axis, output=axis)
+    y = np.asarray(resp.outputs).reshape(-1)
+    if not np.all(np.isfinite(y)) or np.abs(y).max() > 1e6:
+        return StepMetrics(np.inf, np.inf, np.inf, np.inf, np.inf)
+    e = 1.0 - y
+    itae = float(np.trapezoid(t * np.abs(e), t))
+    over = max(0.0, float(y.max() - 1.0)) * 100.0
+    try:
+        t10 = t[np.argmax(y >= 0.1)]
+        t90 = t[np.argmax(y >= 0.9)]
+        rise = float(t90 - t10) if y.max() >= 0.9 else np.inf
+    except ValueError:
+        rise = np.inf
+    outside = np.nonzero(np.abs(e) > 0.02)[0]
+    settle = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < n else (
+        0.0 if not outside.size else np.inf)
+    return StepMetrics(rise, settle, over, float(abs(e[-1])), itae)
+
+
+def tune_pd(A, B, C, Kb, Kf, *, tau_d: float = TAU_D, max_overshoot: float = 2.0,
+            u_max=(0.25, 1.5, 1.5, 1.5),
+            kp0=(0.85, 0.85, 0.95, 0.95), kd0=(0.8, 0.8, 1.0, 1.0), t_final: float = 15.0,
+            bounds=((0.05, 5.0), (0.0, 5.0))) -> OuterLoop:
+    """Tune k_p, k_d axis by axis (others held at their current values), two sweeps.
+
+    Starts from the printed gains of eq. (28). Overshoot above ``max_overshoot`` [%] is
+    penalised; an unstable loop is rejected.
+    """
+    kp, kd = np.array(kp0, float), np.array(kd0, float)
+
+    def cost(z, i):
+        kpi, kdi = kp.copy(), kd.copy()
+        kpi[i], kdi[i] = np.clip(z, [bounds[0][0], bounds[1][0]], [bounds[0][1], bounds[1][1]])
+        sys = outer_closed_loop(A, B, C, Kb, Kf, kpi, kdi, tau_d)
+        if np.linalg.eigvals(sys.A).real.max() >= 0:
+            return 1e6
+        m = step_metrics(sys, i, t_final, 1501)
+        excess = np.maximum(peak_command(sys, i, t_final) / np.asarray(u_max) - 1.0, 0.0)
+        return (m.itae + 10.0 * max(0.0, m.overshoot_pct - max_overshoot) ** 2
+                + 100.0 * float(excess @ excess))
+
+    for _ in range(2):
+        for i in range(4):
+            r = scipy.optimize.minimize(cost, [kp[i], kd[i]], args=(i,), method="Nelder-Mead",
+                                        options={"xatol": 1e-3, "fatol": 1e-4, "maxiter": 200})
+            kp[i], kd[i] = np.clip(r.x, [bounds[0][0], bounds[1][0]],
+                                   [bounds[0][1], bounds[1][1]])
+    sys = outer_closed_loop(A, B, C, Kb, Kf, kp, kd, tau_d)
+    return OuterLoop(kp=kp, kd=kd, tau_d=tau_d,
+                     metrics={a: step_metrics(sys, i, t_final) for i, a in enumerate(AXES)},
+                     system=sys)
