@@ -48,6 +48,7 @@ def test_linearize_json(capsys):
 def test_design_writes_a_controller_that_meets_what_it_reports(tmp_path, capsys):
     out = tmp_path / "ctl.json"
     assert main(["design", "--starts", "3", "--out", str(out)]) == 0
+    assert out.with_suffix(".margins.png").stat().st_size > 10_000
     rec = json.loads(out.read_text())
     for k, v in rec["norms"].items():
         assert rec["constraints_met"][k] == (v < 1)

@@ -239,7 +239,11 @@ def _cmd_design(args: argparse.Namespace) -> int:
         m = outer.metrics[a]
         print(f"    {a:<4} kp {outer.kp[i]:.3f} kd {outer.kd[i]:.3f}  rise {m.rise_time_s:.2f} s "
               f"settling {m.settling_time_s:.2f} s overshoot {m.overshoot_pct:.1f} %")
-    print(f"wrote {out}")
+    from tandemarm.control.plots import plot_margins
+
+    fig = plot_margins(L, mg, out.with_suffix(".margins.png"),
+                       f"inner loop at the plant input, {source} (cf. paper Fig. 14)")
+    print(f"wrote {out} and {fig}")
     return 0
 
 
