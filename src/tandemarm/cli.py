@@ -2,7 +2,7 @@
 
 Implemented so far: ``trim`` (hover trim of the nonlinear model), ``linearize`` (hover
 Jacobians, eqs 16–17), ``audit`` (printed matrices, model against eq. 19) and ``reproduce``
-(the project's main job; for now the hover trims of the reference postures, written to files).
+(the project's main job so far: hover trims, the audit, and the controller designs).
 """
 
 from __future__ import annotations
@@ -292,8 +292,16 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         _print_trim(rec)
     path = out / "trim.json"
     path.write_text(json.dumps(records, indent=2))
-    print(f"wrote {path} ({time.perf_counter() - t0:.1f} s). The closed-loop scenarios of the "
-          "paper's section 4 join this job as they are built.")
+    print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)", flush=True)
+    print("== audit of the printed matrices and of our model against eq. (19) ==", flush=True)
+    _cmd_audit(argparse.Namespace(config=args.config, out=str(out / "audit"),
+                                  no_calibrate=False))
+    for model in ("published", "ours"):
+        print(f"== control design on the {model} model ==", flush=True)
+        _cmd_design(argparse.Namespace(model=model, config=args.config, starts=10, seed=0,
+                                       out=str(out / f"controller_{model}.json")))
+    print(f"done in {time.perf_counter() - t0:.1f} s; outputs under {out}/. The closed-loop "
+          "scenarios of the paper's section 4 join this job as they are built.")
     return 0
 
 
@@ -326,7 +334,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/controller.json", help="controller file to write")
     p.set_defaults(fn=_cmd_design)
-    p = sub.add_parser("reproduce", help="the main job: everything reproduced so far, to files")
+    p = sub.add_parser("reproduce", help="the main job: everything reproduced so far, to files "
+                                         "(trims, audit, designs)")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
     p.add_argument("--out", default="out", help="output directory (default: out/)")
     p.set_defaults(fn=_cmd_reproduce)
