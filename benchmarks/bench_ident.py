@@ -37,17 +37,9 @@ import sys
 import time
 from pathlib import Path
 
+from _common import limit_threads
 
-def _limit_threads(argv) -> None:
-    n = "1"
-    if "--threads" in argv:
-        n = argv[argv.index("--threads") + 1]
-    if n != "0":
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, n)
-
-
-_limit_threads(sys.argv)
+limit_threads(sys.argv)
 
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402

@@ -23,18 +23,10 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _common import best_time
 
 import tandemarm
 from tandemarm.control import l1
-
-
-def _best(fn, *args, repeat: int) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def _compile(fn, *args):
@@ -128,10 +120,10 @@ def main() -> None:
     meas = jnp.asarray(rng.normal(size=(args.steps, n)) * 0.1)
     ref = jnp.asarray(rng.normal(size=(args.steps, m)) * 0.1)
     fc, tc = _compile(ctrl_run, p, meas, ref)
-    t_ctrl = _best(fc, p, meas, ref, repeat=args.repeat)
+    t_ctrl = best_time(fc, p, meas, ref, repeat=args.repeat)
     fd = Phij @ jnp.asarray(f_arm)
     fl, tl = _compile(loop_run, p, fd, ref)
-    t_loop = _best(fl, p, fd, ref, repeat=args.repeat)
+    t_loop = best_time(fl, p, fd, ref, repeat=args.repeat)
     _, fh_end = fl(p, fd, ref)
     results["single"] = {
         "steps": args.steps,
@@ -149,9 +141,9 @@ def main() -> None:
     fdb = jnp.asarray(rng.normal(size=(B, n)) * 0.01)
     vm = dict(in_axes=(None, 0, 0))
     fcb, tcb = _compile(jax.vmap(ctrl_run, **vm), p, measb, refb)
-    t_ctrl_b = _best(fcb, p, measb, refb, repeat=args.repeat)
+    t_ctrl_b = best_time(fcb, p, measb, refb, repeat=args.repeat)
     flb, tlb = _compile(jax.vmap(loop_run, **vm), p, fdb, refb)
-    t_loop_b = _best(flb, p, fdb, refb, repeat=args.repeat)
+    t_loop_b = best_time(flb, p, fdb, refb, repeat=args.repeat)
     ts_ = B * args.batch_steps
     results["batched"] = {
         "batch": B, "steps": args.batch_steps,

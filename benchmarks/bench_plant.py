@@ -18,20 +18,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _common import best_time
 
 import tandemarm
 from tandemarm.model.plant import Env, plant
 from tandemarm.sim.integrate import PLANT_DT, integrate
 from tandemarm.trim import hover_trim
-
-
-def _best(fn, *args, repeat: int) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def _compile(fn, *args) -> tuple[object, float]:
@@ -79,19 +71,19 @@ def main() -> None:
             return jax.lax.scan(body, jnp.zeros_like(x), us)[0]
 
         ev, t_c_eval = _compile(evals, x0, us)
-        t_eval = _best(ev, x0, us, repeat=args.repeat) / args.steps
+        t_eval = best_time(ev, x0, us, repeat=args.repeat) / args.steps
 
         def run(x, us, f=f):
             return integrate(f, x, us, args.dt)
 
         single, t_c_single = _compile(run, x0, us)
-        t_single = _best(single, x0, us, repeat=args.repeat) / args.steps
+        t_single = best_time(single, x0, us, repeat=args.repeat) / args.steps
 
         xb = x0 + jnp.asarray(rng.standard_normal((args.batch, 18))) * 0.01 * jnp.r_[
             jnp.zeros(12), jnp.ones(3), jnp.zeros(3)]
         usb = jnp.broadcast_to(us[: args.batch_steps], (args.batch, args.batch_steps, 7))
         batched, t_c_batch = _compile(jax.vmap(run), xb, usb)
-        t_batch = _best(batched, xb, usb, repeat=args.repeat) / (args.batch * args.batch_steps)
+        t_batch = best_time(batched, xb, usb, repeat=args.repeat) / (args.batch * args.batch_steps)
         rec = {
             "plant_eval_us": t_eval * 1e6,
             "plant_evals_per_s": 1 / t_eval,

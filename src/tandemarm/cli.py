@@ -308,18 +308,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tandemarm", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    p = sub.add_parser("trim", help="hover trim of the nonlinear model")
-    p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
-    p.add_argument("--posture", help="arm joint angles q1,q2,q3 in degrees (default 0,90,0)")
-    p.add_argument("--payload", type=float, default=0.0, help="grasped mass [kg] (0..0.5)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.set_defaults(fn=_cmd_trim)
-    p = sub.add_parser("linearize", help="hover Jacobians A, B (eqs 16-17) and eigenvalues")
-    p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
-    p.add_argument("--posture", help="arm joint angles q1,q2,q3 in degrees (default 0,90,0)")
-    p.add_argument("--payload", type=float, default=0.0, help="grasped mass [kg] (0..0.5)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of tables")
-    p.set_defaults(fn=_cmd_linearize)
+    for name, helptext, fn in (
+            ("trim", "hover trim of the nonlinear model", _cmd_trim),
+            ("linearize", "hover Jacobians A, B (eqs 16-17) and eigenvalues", _cmd_linearize)):
+        p = sub.add_parser(name, help=helptext)
+        p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
+        p.add_argument("--posture", help="arm joint angles q1,q2,q3 in degrees (default 0,90,0)")
+        p.add_argument("--payload", type=float, default=0.0, help="grasped mass [kg] (0..0.5)")
+        p.add_argument("--json", action="store_true", help="print JSON instead of tables")
+        p.set_defaults(fn=fn)
     p = sub.add_parser("audit", help="checks of the printed matrices, our model against "
                                      "eq. (19), grey-box calibration")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
