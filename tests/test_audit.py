@@ -36,11 +36,9 @@ def test_margins_match_python_control(checks):
     v = next(v for v in checks["variants"] if v["variant"] == "swap_columns_13")
     Kf = published.kf_variant("swap_columns_13")
     Kx = published.KB + Kf @ published.C
-    L = control.ss(published.A, published.B, Kx, np.zeros((4, 4)))
     # loop-at-a-time, channel u_rol: break input 2 with the others closed
     i = 1
     others = [k for k in range(4) if k != i]
-    del L
     # independent construction: L_i(s) from u_i to (K_x x)_i with the loop closed on the
     # other three inputs
     A_o = published.A - published.B[:, others] @ Kx[others, :]

@@ -1,41 +1,6 @@
 """Exogenous environment: steady wind and Dryden turbulence (MIL-F-8785C), see :mod:`.wind`."""
 
-from tandemarm.env.wind import (
-    ALTITUDE_MAX,
-    NOISE_INTENSITY,
-    SEVERITIES,
-    V_REF,
-    W20_KT,
-    DrydenParams,
-    convection_speed,
-    dryden_params,
-    dryden_psd,
-    dryden_scales,
-    dryden_series,
-    forming_filter,
-    gust_init,
-    gust_noise,
-    gust_step,
-    wind_axes_to_ned,
-    wind_ned,
-)
+from tandemarm.env import wind
+from tandemarm.env.wind import *  # noqa: F403 (the public names of wind, listed once there)
 
-__all__ = [
-    "ALTITUDE_MAX",
-    "NOISE_INTENSITY",
-    "SEVERITIES",
-    "V_REF",
-    "W20_KT",
-    "DrydenParams",
-    "convection_speed",
-    "dryden_params",
-    "dryden_psd",
-    "dryden_scales",
-    "dryden_series",
-    "forming_filter",
-    "gust_init",
-    "gust_noise",
-    "gust_step",
-    "wind_axes_to_ned",
-    "wind_ned",
-]
+__all__ = list(wind.__all__)
