@@ -35,6 +35,7 @@ __all__ = [
     "ParameterError",
     "Params",
     "RotorParams",
+    "SensorParams",
     "VaneParams",
     "VehicleParams",
     "default_params",
@@ -184,6 +185,24 @@ class JointParams:
 
 
 @_pytree
+class SensorParams:
+    """Flight computer and sensors: sample time, measurement noise (standard deviations per
+    sample unless a density), latency. Used by the closed-loop simulation and the simulated
+    flight tests; noise and delay are switched on per run."""
+
+    sample_time: float = _f("s", 1e-4, 0.1, lo_open=False)
+    gyro_noise_density: float = _f("rad/s/sqrt(Hz)", 0.0, 0.1, deg=True)
+    accel_noise_density: float = _f("m/s^2/sqrt(Hz)", 0.0, 1.0)
+    bandwidth: float = _f("Hz", 0.0, 1000.0, lo_open=True)
+    attitude_noise: float = _f("rad", 0.0, 0.2, deg=True)
+    position_noise: float = _f("m", 0.0, 1.0)
+    velocity_noise: float = _f("m/s", 0.0, 1.0)
+    joint_angle_noise: float = _f("rad", 0.0, 0.1, deg=True)
+    joint_rate_noise: float = _f("rad/s", 0.0, 1.0)
+    delay: float = _f("s", 0.0, 0.2)
+
+
+@_pytree
 class EnvParams:
     """Air and gravity."""
 
@@ -200,6 +219,7 @@ _GROUPS: dict[str, type] = {
     "mixer": MixerParams,
     "arm": ArmParams,
     "joint": JointParams,
+    "sensor": SensorParams,
     "env": EnvParams,
 }
 
@@ -216,6 +236,7 @@ class Params:
     mixer: MixerParams
     arm: ArmParams
     joint: JointParams
+    sensor: SensorParams
     env: EnvParams
 
     def replace(self, **overrides: Any) -> Params:

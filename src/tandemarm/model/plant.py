@@ -41,6 +41,7 @@ __all__ = [
     "hover_state",
     "mixer",
     "plant",
+    "plant_actuated",
     "plant_details",
 ]
 
@@ -135,6 +136,12 @@ def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) 
 
 
 def _dynamics(params: Params, x: Array, u: Array, env: Env, joint_mode: str):
+    omega, delta = mixer(params, u[0:4])
+    return _dynamics_actuated(params, x, omega, delta, u[4:7], env, joint_mode)
+
+
+def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj: Array,
+                       env: Env, joint_mode: str):
     if joint_mode not in JOINT_MODES:
         raise ValueError(f"joint_mode = {joint_mode!r}: allowed {JOINT_MODES}")
     phi, theta, psi = x[3], x[4], x[5]
@@ -142,14 +149,13 @@ def _dynamics(params: Params, x: Array, u: Array, env: Env, joint_mode: str):
     g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
     q = x[12:15]
     nu = jnp.concatenate([x[6:12], x[15:18]])
-    omega, delta = mixer(params, u[0:4])
     aero = aero_wrench(params, x, omega, delta, env)
     if joint_mode == "torque":
-        Q = jnp.concatenate([aero.wrench, u[4:7]])
+        Q = jnp.concatenate([aero.wrench, uj])
         nudot = mb.forward_dynamics(params, q, nu, Q, g_b, env.payload)
-        tau = u[4:7]
+        tau = uj
     else:
-        nudot, tau = mb.forward_dynamics_prescribed(params, q, nu, u[4:7], aero.wrench, g_b,
+        nudot, tau = mb.forward_dynamics_prescribed(params, q, nu, uj, aero.wrench, g_b,
                                                     env.payload)
     pdot = R @ x[6:9]
     Phidot = euler_rate_matrix(phi, theta) @ x[9:12]
@@ -163,6 +169,17 @@ def plant(params: Params, x: Array, u: Array, env: Env, joint_mode: str = "torqu
     Pure and traceable: use it under ``jit``, ``vmap``, ``jacfwd``. ``joint_mode`` is static.
     """
     return _dynamics(params, x, u, env, joint_mode)[0]
+
+
+def plant_actuated(params: Params, x: Array, omega: Array, delta: Array, uj: Array, env: Env,
+                   joint_mode: str = "torque") -> tuple[Array, Aero, Array]:
+    """(ẋ, aerodynamic breakdown, joint torques [N m]) with the actuators given directly.
+
+    ``omega`` (4,) rotor speeds [rad/s] and ``delta`` (2,) vane angles [rad] (e.g. the
+    :func:`mixer` output after the closed loop's saturation), ``uj`` (3,) joint torques [N m]
+    or accelerations [rad/s²] by ``joint_mode``. :func:`plant` is this after the mixer.
+    """
+    return _dynamics_actuated(params, x, omega, delta, uj, env, joint_mode)
 
 
 def plant_details(params: Params, x: Array, u: Array, env: Env,
