@@ -1,0 +1,87 @@
+"""Benchmark of the closed-loop scenarios (section 4): compile time, wall time, real-time factor.
+
+For each scenario, BC and AC in one batch of 2 (as ``tandemarm scenario N --controller both``),
+then every scenario at once (as ``tandemarm reproduce``: 16 runs padded to 60 s). The design
+comes from the on-disk cache (``design_composite``); its time is reported separately.
+Compile time = first call minus the best later call. The real-time factor is simulated
+seconds per wall second, per run (batch × duration / wall) and per batch. Times after
+compilation are the best of ``--repeat``. Prints a table and writes
+``benchmarks/results/scenarios.json``; nothing is asserted.
+
+    python benchmarks/bench_scenarios.py [--repeat 2] [--threads 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+from _common import limit_threads
+
+limit_threads(sys.argv)
+
+import jax  # noqa: E402
+
+import tandemarm  # noqa: E402
+from tandemarm.control.composite import design_composite  # noqa: E402
+from tandemarm.sim.scenarios import DURATION, SCENARIOS, run_scenarios  # noqa: E402
+
+
+def _time(fn, repeat: int) -> tuple[float, float]:
+    t0 = time.perf_counter()
+    fn()
+    first = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return first, best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--threads", default="1")
+    args = ap.parse_args()
+    params = tandemarm.load_params()
+    t0 = time.perf_counter()
+    design = design_composite(params, "ours")
+    t_design = time.perf_counter() - t0
+    rows = []
+    for name in SCENARIOS:
+        first, best = _time(lambda n=name: run_scenarios([n], params, design=design),
+                            args.repeat)
+        runs = 4 if name == "1" else 1
+        sim_s = DURATION[name] * runs * 2
+        rows.append({"scenario": name, "runs": runs * 2, "duration_s": DURATION[name],
+                     "first_call_s": first, "wall_s": best, "compile_s": first - best,
+                     "real_time_factor_per_run": sim_s / best,
+                     "real_time_factor_batch": DURATION[name] / best})
+        print(f"scenario {name:>4}: {runs * 2} runs x {DURATION[name]:g} s  wall {best:6.2f} s "
+              f"(first call {first:6.2f} s)  real-time x{sim_s / best:6.1f} per run, "
+              f"x{DURATION[name] / best:6.1f} per batch", flush=True)
+    first, best = _time(lambda: run_scenarios(list(SCENARIOS), params, design=design),
+                        args.repeat)
+    total_sim = sum(DURATION[n] * (4 if n == "1" else 1) * 2 for n in SCENARIOS)
+    print(f"all scenarios, one batch of 16 (padded to 60 s): wall {best:.2f} s (first call "
+          f"{first:.2f} s), {total_sim:g} simulated run-seconds -> x{total_sim / best:.1f}")
+    out = {"machine": {"cores": os.cpu_count(), "platform": platform.platform(),
+                       "jax": jax.__version__, "threads": args.threads},
+           "design_s": t_design, "scenarios": rows,
+           "all": {"runs": 16, "first_call_s": first, "wall_s": best,
+                   "simulated_run_seconds": total_sim,
+                   "real_time_factor_per_run": total_sim / best}}
+    path = Path(__file__).parent / "results" / "scenarios.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2))
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,256 @@
+"""The composite controller of the vehicle (paper Fig. 11, 12, 15), designed as one object.
+
+Pure NumPy/SciPy (a design-time tool): it gathers what the closed-loop simulation
+(:mod:`tandemarm.sim.closed_loop`) needs,
+
+* the hover trim of the nonlinear plant (operating point of every linear loop);
+* the inner static H∞ loop ``Δu_b = K_f (r − C x_b) − K_b x_b`` (eq. 24);
+* the outer PD on x, y, z, ψ (eq. 28, derivative on the measurement, filter ``tau_d``);
+* the L1 adaptive auxiliary loop (eqs. 29–56) on the inner loop it wraps, sampled at the
+  controller's sample time;
+
+for one of two readings of the gains (``gains``):
+
+``"ours"`` (default, the physically consistent one)
+    ``K_b, K_f`` synthesized (:func:`tandemarm.control.hinf.synthesize`, weights of
+    :func:`~tandemarm.control.hinf.default_weights`) on OUR hover Jacobian of the nonlinear
+    plant at the initial posture, the PD tuned on that loop (:func:`~tandemarm.control.pd.
+    tune_pd`) and the L1 loop designed on it. The controller matches the plant it flies.
+``"paper"``
+    The printed gains of eq. (28) (``K_f`` with columns 1 and 3 swapped, the reading that
+    makes the printed inner loop stable, audit M2), the printed PD gains, and the L1 loop
+    designed on the printed model of eq. (19). They were designed for a plant that ours does
+    not reproduce (audit: Z_w, L_v), so this is "the paper's controller on our vehicle".
+
+The L1 filter (``l1_extra_order``): eq. (56)'s C(s) = 25/(s² + 6 s + 25) has relative degree
+2, so C(s)F1(s) is biproper (a direct feedthrough of f̂ and, through F1's polynomial part, of
+its derivatives) and C(s)H1⁻¹ improper (audit, L1 findings). On the nonlinear plant that
+loop loses control in scenario 2 (attitude beyond 90° within seconds, actuators saturated
+85 % of the time), whatever Γ (100 or 1000). One extra pole at the filter's ω_n
+(``l1_extra_order = 1``, relative degree 3) makes C(s)F1(s) strictly proper and the loop
+stable; it is the default, and ``l1_extra_order = 0`` gives the paper's filter.
+
+The design takes ~15 s (10 H∞ starts); :func:`design_composite` caches it on disk (a JSON
+file keyed by a hash of the parameter set and the options) under
+``$TANDEMARM_CACHE/../designs`` (default ``~/.cache/tandemarm/designs``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["GAINS", "CompositeDesign", "design_cache_dir", "design_composite"]
+
+GAINS = ("ours", "paper")
+L1_GAMMA = 1000.0  # adaptive gain Γ, eq. (56)
+L1_EXTRA_ORDER = 1  # extra pole of C(s) beyond eq. (56)'s second-order filter (module docstring)
+_VERSION = 2  # bump when the design procedure changes (invalidates the cache)
+
+
+@dataclass(frozen=True)
+class CompositeDesign:
+    """Everything the composite controller needs, as plain arrays (JSON round trip).
+
+    Units: SI; ``u_b`` normalized (eq. 16); x_b = [u v w p q r φ θ ψ].
+    """
+
+    gains: str
+    ts: float  # s, controller sample time
+    A: np.ndarray  # (9, 9) linear model the gains were designed on
+    B: np.ndarray  # (9, 4)
+    C: np.ndarray  # (4, 9) y_b = [u v w r]
+    Kb: np.ndarray  # (4, 9)
+    Kf: np.ndarray  # (4, 4)
+    kp: np.ndarray  # (4,) outer PD [1/s] (x, y, z, ψ)
+    kd: np.ndarray  # (4,) [-]
+    tau_d: float  # s, derivative filter
+    x_trim: np.ndarray  # (18,) hover trim of the nonlinear plant
+    ub_trim: np.ndarray  # (4,)
+    l1: dict[str, Any]  # discretized L1 matrices (tandemarm.control.l1.L1Params fields)
+    info: dict[str, Any] = field(default_factory=dict)  # γ, margins, PD step figures, ...
+
+    def to_json(self) -> str:
+        """Serialize (arrays as nested lists)."""
+        d = asdict(self)
+        return json.dumps(_lists(d), indent=1)
+
+    @classmethod
+    def from_json(cls, text: str) -> CompositeDesign:
+        """Inverse of :meth:`to_json`."""
+        d = json.loads(text)
+        for k in ("A", "B", "C", "Kb", "Kf", "kp", "kd", "x_trim", "ub_trim"):
+            d[k] = np.asarray(d[k], dtype=float)
+        return cls(**d)
+
+    def l1_params(self):
+        """The sampled L1 loop as :class:`tandemarm.control.l1.L1Params` (JAX arrays)."""
+        import jax.numpy as jnp
+
+        from tandemarm.control.l1 import L1Params
+
+        l1 = self.l1
+        arrays = {k: jnp.asarray(np.asarray(l1[k], dtype=float))
+                  for k in ("E", "Phi", "PhiB", "G", "theta_max", "eps", "Az", "Bz", "Cz",
+                            "Dz", "Ts", "gamma")}
+        return L1Params(**arrays, keep=tuple(int(i) for i in l1["keep"]), law=l1["law"],
+                        posterior=bool(l1["posterior"]), project=bool(l1["project"]))
+
+
+def _lists(x):
+    if isinstance(x, dict):
+        return {k: _lists(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_lists(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.floating | np.integer | np.bool_):
+        return x.item()
+    return x
+
+
+def design_cache_dir() -> Path:
+    """Directory of cached designs (next to the JAX compilation cache)."""
+    base = os.environ.get("TANDEMARM_CACHE")
+    root = Path(base).parent if base else Path.home() / ".cache" / "tandemarm"
+    return root / "designs"
+
+
+def _key(params, gains: str, ts: float, n_starts: int, seed: int, extra: dict) -> str:
+    from tandemarm.params import to_dict
+
+    blob = json.dumps({"p": _lists(to_dict(params)), "g": gains, "ts": ts, "n": n_starts,
+                       "s": seed, "v": _VERSION, "x": extra}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def design_composite(params=None, gains: str = "ours", *, ts: float | None = None,
+                     n_starts: int = 10, seed: int = 0, l1_gamma: float = L1_GAMMA,
+                     l1_extra_order: int = L1_EXTRA_ORDER, cache: bool = True,
+                     progress=None) -> CompositeDesign:
+    """Design (or load from the cache) the composite controller (module docstring).
+
+    Parameters
+    ----------
+    params : tandemarm.Params, optional
+        Default ``load_params()``.
+    gains : {"ours", "paper"}
+        Which reading of the gains (module docstring).
+    ts : float, optional
+        Controller sample time [s]; default ``params.sensor.sample_time``.
+    n_starts, seed : int
+        H∞ optimizer starts and seed (``gains="ours"``).
+    l1_gamma : float
+        Adaptive gain Γ (eq. 56: 1000).
+    l1_extra_order : int
+        Extra first-order poles of the L1 filter C(s) beyond the paper's second order
+        (:func:`tandemarm.control.l1.lowpass_filter`); 0 is eq. (56)'s filter.
+    cache : bool
+        Read and write the on-disk cache.
+    progress : callable(str), optional
+        Receives one line per design stage.
+
+    Returns
+    -------
+    CompositeDesign
+    """
+    from tandemarm import published as pub
+    from tandemarm.control import l1
+    from tandemarm.control.hinf import paper_disturbance_matrix, synthesize
+    from tandemarm.control.pd import TAU_D, tune_pd
+    from tandemarm.linearize import linearize_hover
+    from tandemarm.params import load_params
+
+    if gains not in GAINS:
+        raise ValueError(f"gains = {gains!r}: allowed {GAINS}")
+    params = load_params() if params is None else params
+    ts = float(params.sensor.sample_time if ts is None else ts)
+    if not 0 < ts <= 0.1:
+        raise ValueError(f"ts = {ts} s: allowed (0, 0.1]")
+    say = progress or (lambda s: None)
+    extra = {"l1_gamma": float(l1_gamma), "l1_extra_order": int(l1_extra_order)}
+    path = design_cache_dir() / f"{gains}-{_key(params, gains, ts, n_starts, seed, extra)}.json"
+    if cache and path.exists():
+        try:
+            return CompositeDesign.from_json(path.read_text())
+        except (ValueError, KeyError, TypeError):
+            pass  # stale or corrupt: redesign
+    say("hover trim and linearization of the nonlinear plant")
+    lin = linearize_hover(params)
+    info: dict[str, Any] = {}
+    if gains == "ours":
+        A, B = lin.A, lin.B
+        say(f"structured H-inf synthesis on our hover Jacobian ({n_starts} starts)")
+        res = synthesize(A, B, pub.C, n_starts=n_starts, seed=seed, outer_states=("psi",),
+                         Bf=paper_disturbance_matrix(), state_names=pub.STATE_NAMES)
+        Kb, Kf = res.Kb, res.Kf
+        info.update(gamma=res.gamma, gamma_full_order=res.gamma_full,
+                    constraints_met=res.constraints_met)
+        say("outer PD tuning (ITAE, overshoot and effort bounds)")
+        outer = tune_pd(A, B, pub.C, Kb, Kf)
+        kp, kd, tau_d = outer.kp, outer.kd, outer.tau_d
+        info["pd_step"] = {a: asdict(m) for a, m in outer.metrics.items()}
+    else:
+        A, B = np.asarray(pub.A), np.asarray(pub.B)
+        Kb, Kf = np.asarray(pub.KB), pub.kf_variant("swap_columns_13")
+        kp, kd, tau_d = np.asarray(pub.PD_KP), np.asarray(pub.PD_KD), TAU_D
+    say("L1 adaptive loop (eqs 29-56) on the inner loop")
+    # The L1 loop's nominal model has eq. (19)'s structure in the u, v rows: u̇, v̇ depend on
+    # u, v, w and the attitude only, not on the rates or on u_b directly. Our plant has such
+    # terms (the vanes' side force B(v, u_rol) ≈ −1.37 m/s², B(u, u_pit) ≈ −0.29, rate
+    # couplings A(u, q) ≈ 0.029, A(v, p) ≈ 0.032 from the ram drag at the inlet lip), which
+    # lower the relative degree of u, v from 3 to 1–2 and give (A_ad, B_ad, C) transmission
+    # zeros in the right half-plane (+7.7 and ±18.4j; +342 with the rate terms alone): H1⁻¹
+    # would be unstable and C(s)F1(s) unrealizable (docs/paper-audit.md, "L1 on the nonlinear
+    # plant"). The neglected terms are part of the lumped disturbance f that the law estimates.
+    A_nom, B_nom = np.array(A, dtype=float), np.array(B, dtype=float)
+    A_nom[0:2, 3:6] = 0.0
+    B_nom[0:2] = 0.0
+    info["l1_neglected"] = {"B_uv": B[0:2].tolist(), "A_uv_rates": A[0:2, 3:6].tolist()}
+    loop = l1.inner_loop(A_nom, B_nom, pub.C, Kb, Kf, drop_states=("psi",),
+                         state_names=pub.STATE_NAMES)
+    d = l1.design(loop, gamma=l1_gamma,
+                  lowpass=l1.lowpass_filter(4, extra_order=int(l1_extra_order)))
+    bound = l1.arm_disturbance_bound(params)
+    lp = l1.discretize(d, ts, theta_max=bound.theta_max)
+    l1d = {k: np.asarray(getattr(lp, k)) for k in ("E", "Phi", "PhiB", "G", "theta_max", "eps",
+                                                     "Az", "Bz", "Cz", "Dz", "Ts", "gamma")}
+    l1d.update(keep=list(lp.keep), law=lp.law, posterior=lp.posterior, project=lp.project,
+               A_ad=d.A, B_ad=d.B)  # the nominal continuous-time loop (29), for analysis
+    info.update(l1_theta_max=bound.theta_max, l1_gamma=l1_gamma, l1_extra_order=l1_extra_order,
+                inner_poles=np.linalg.eigvals(loop.A), trim_limits=list(lin.trim.limits))
+    des = CompositeDesign(gains=gains, ts=ts, A=np.asarray(A), B=np.asarray(B),
+                          C=np.asarray(pub.C), Kb=np.asarray(Kb), Kf=np.asarray(Kf),
+                          kp=np.asarray(kp, float), kd=np.asarray(kd, float),
+                          tau_d=float(tau_d), x_trim=np.asarray(lin.trim.x, float),
+                          ub_trim=np.asarray(lin.trim.ub, float), l1=l1d,
+                          info=_jsonable_info(info))
+    if cache:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(des.to_json())
+            tmp.replace(path)
+        except OSError:
+            pass
+    return des
+
+
+def _jsonable_info(info: dict) -> dict:
+    out = {}
+    for k, v in info.items():
+        if isinstance(v, np.ndarray) and np.iscomplexobj(v):
+            out[k] = {"real": v.real.tolist(), "imag": v.imag.tolist()}
+        elif isinstance(v, dict):
+            out[k] = _jsonable_info(v)
+        elif isinstance(v, float) and not np.isfinite(v):
+            out[k] = str(v)
+        else:
+            out[k] = _lists(v)
+    return out

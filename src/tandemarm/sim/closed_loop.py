@@ -1,0 +1,517 @@
+"""Closed-loop simulation: blocks wired by named signals, stepped in one ``lax.scan``.
+
+Structure (paper Figs 11, 12, 15)
+---------------------------------
+A closed loop is a list of :class:`Block` s, each a pair of pure functions
+``init(params, bp) -> state`` and ``step(params, bp, state, signals) -> (state, outputs)``
+(``params`` the physical :class:`tandemarm.Params`, ``bp`` the block's own traced parameters),
+with named input and output signals, like python-control's ``interconnect``. :class:`Loop`
+checks the wiring once (every input produced by an earlier block, an exogenous signal or the
+plant state ``"x"``; every name produced once) and then, per controller sample ``k``:
+
+1. evaluates the blocks in order on the signals of sample k (the controllers see the
+   measurement of the state at t_k and their commands are held for one sample, zero-order
+   hold);
+2. integrates the plant over the sample with ``n_sub`` RK4 steps of ``ts / n_sub`` with the
+   held actuator signals ``omega`` (4, rad/s), ``delta`` (2, rad), ``tau`` (3, N m) and the
+   exogenous ``wind`` (3, m/s, earth frame) and ``payload`` (kg).
+
+Exogenous signals are arrays with one row per sample (references, wind, payload, the
+pre-drawn sensor noise), so a scenario is data: one compilation serves every scenario of the
+same length, batch size and loop structure, and :func:`Loop.run` ``vmap`` s over runs.
+
+The composite controller (:func:`composite_loop`) has the blocks
+
+``sensor`` (x, noise → y)
+    measurement = state + noise (seeded, pre-drawn: :func:`sensor_noise`), delayed by
+    ``delay`` whole samples (a FIFO);
+``outer`` (y, p_ref → r_b)
+    PD of eq. (28) on x, y, z, ψ with the derivative on the measurement, filtered with
+    ``tau_d`` (exact discretization of 1/(τ s + 1)); the earth-frame velocity command is
+    rotated by the measured heading into the body frame (the linear design assumes ψ = 0);
+    the heading error is wrapped to ±π;
+``l1`` (y, r_b → u_ref)
+    the L1 auxiliary loop (:mod:`tandemarm.control.l1`), on ``x_b − x_trim``; with the
+    traced flag ``enabled = 0`` it passes ``r_b`` through (the basic controller, BC); with 1
+    its output ``u_ad`` is the inner loop's reference (the adaptive controller, AC). Both
+    therefore share one compilation and batch together;
+``inner`` (y, u_ref, p_ref → u_b)
+    ``u_b = u_trim + K_f (u_ref − C x_b) − K_b x_b`` (eq. 24), x_b = [u v w p q r φ θ ψ] − trim,
+    ψ taken relative to the heading reference;
+``arm`` (y, q_ref, payload_est → tau_cmd)
+    computed-torque PID of :mod:`tandemarm.control.arm` with the measured platform motion;
+``actuators`` (u_b, tau_cmd → omega, delta, tau, saturation flags)
+    the mixer, then the rotor speeds clipped to ``[mixer.omega_min, mixer.omega_max]``, the
+    vanes to ``±mixer.delta_max`` and the joint torques to ``±joint.torque_max``.
+
+Inside the plant derivative the joint torque is further limited by the servo's torque–speed
+line (a DC motor at its supply voltage, Dynamixel XH430: stall torque τ_s = ``torque_max`` at
+rest, zero torque at the no-load speed ω_0 = ``speed_max``): τ ∈ [−τ_s min(1, 1 + q̇/ω_0),
+τ_s min(1, 1 − q̇/ω_0)] (the current limit caps braking at τ_s). So no joint can be driven
+faster than ω_0. Every limit hit is recorded per sample (``sat_*`` signals) and reported.
+
+A non-finite state stops nothing inside the scan (the last finite state is held and the
+sample flagged); :func:`Loop.run` then raises :class:`~tandemarm.sim.integrate.
+SimulationDiverged` with the time, the run and the last finite state, unless
+``check=False``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from tandemarm.model.plant import STATE_NAMES, Env, mixer, plant_actuated
+from tandemarm.params import Params
+from tandemarm.sim.integrate import PLANT_DT, SimulationDiverged, rk4_step
+
+__all__ = [
+    "PLANT_INPUTS",
+    "Block",
+    "Loop",
+    "LoopResult",
+    "WiringError",
+    "actuator_block",
+    "arm_block",
+    "composite_block_params",
+    "composite_loop",
+    "inner_block",
+    "joint_torque_limits",
+    "l1_block",
+    "outer_block",
+    "sensor_block",
+    "sensor_noise",
+    "sensor_sigma",
+]
+
+#: Signals the plant stage takes from the blocks / exogenous inputs.
+PLANT_INPUTS = ("omega", "delta", "tau", "wind", "payload")
+#: Order of the hover model's states x_b in the 18-state plant vector.
+XB_INDEX = (6, 7, 8, 9, 10, 11, 3, 4, 5)
+
+
+class WiringError(ValueError):
+    """A closed loop whose blocks are not connected consistently."""
+
+
+@dataclass(frozen=True)
+class Block:
+    """One block of a closed loop (module docstring). ``init``/``step`` must be pure JAX."""
+
+    name: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    init: Callable[[Params, Any], Any]
+    step: Callable[[Params, Any, Any, Mapping[str, Array]], tuple[Any, dict[str, Array]]]
+
+
+@dataclass(frozen=True)
+class LoopResult:
+    """Per-sample records of a run (leading batch axis when the run was batched).
+
+    ``t`` (N,) [s] sample times; ``x`` (…, N + 1, 18) the plant state at t_0 … t_N;
+    ``signals[name]`` (…, N, …) every block output and exogenous signal at t_0 … t_{N−1};
+    ``ok`` (…, N) the state after sample k is finite.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    signals: dict[str, np.ndarray]
+    ok: np.ndarray
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the 18 plant states."""
+        return STATE_NAMES
+
+
+def joint_torque_limits(params: Params, qdot: Array) -> tuple[Array, Array]:
+    """Torque–speed envelope of the joint servos (module docstring): (lower, upper) [N m]."""
+    ts, w0 = params.joint.torque_max, params.joint.speed_max
+    r = qdot / w0
+    return -ts * jnp.minimum(1.0, 1.0 + r), ts * jnp.minimum(1.0, 1.0 - r)
+
+
+class Loop:
+    """A checked list of blocks plus the plant (module docstring).
+
+    Parameters
+    ----------
+    blocks : sequence of Block
+        Evaluated in this order each sample.
+    exogenous : sequence of str
+        Names of the exogenous signals (one row per sample in :meth:`run`); must include the
+        plant's ``wind`` and ``payload`` unless a block produces them.
+    ts : float
+        Controller sample time [s].
+    n_sub : int
+        Plant RK4 steps per sample (plant step ``ts / n_sub``).
+    joint_mode : {"torque", "prescribed"}
+        How the plant takes ``tau`` (torques [N m] or joint accelerations [rad/s²]).
+    """
+
+    def __init__(self, blocks: Sequence[Block], exogenous: Sequence[str], *, ts: float,
+                 n_sub: int | None = None, joint_mode: str = "torque"):
+        if not (isinstance(ts, int | float) and 0 < ts <= 0.1):
+            raise WiringError(f"ts = {ts!r} s: allowed (0, 0.1]")
+        if n_sub is None:
+            n_sub = max(1, round(ts / PLANT_DT))
+        if not (isinstance(n_sub, int) and 1 <= n_sub <= 100):
+            raise WiringError(f"n_sub = {n_sub!r}: allowed integers 1..100")
+        self.blocks = tuple(blocks)
+        self.exogenous = tuple(exogenous)
+        self.ts = float(ts)
+        self.n_sub = n_sub
+        self.joint_mode = joint_mode
+        names = [b.name for b in self.blocks]
+        if len(set(names)) != len(names):
+            raise WiringError(f"block names must be unique, got {names}")
+        have = {"x": "plant"} | {s: "exogenous" for s in self.exogenous}
+        if len(set(self.exogenous)) != len(self.exogenous) or "x" in self.exogenous:
+            raise WiringError(f"exogenous names must be unique and not 'x': {self.exogenous}")
+        for b in self.blocks:
+            missing = [s for s in b.inputs if s not in have]
+            if missing:
+                raise WiringError(
+                    f"block {b.name!r}: input(s) {missing} are produced by no earlier block "
+                    f"nor exogenous; available: {sorted(have)}")
+            for s in b.outputs:
+                if s in have:
+                    raise WiringError(f"block {b.name!r}: signal {s!r} is already produced by "
+                                      f"{have[s]!r}")
+                have[s] = b.name
+        missing = [s for s in PLANT_INPUTS if s not in have]
+        if missing:
+            raise WiringError(f"the plant needs signal(s) {missing}; available: {sorted(have)}")
+        self.signals = tuple(have)
+        self._run = jax.jit(self._run_batch, static_argnames=("batched",))
+
+    # ------------------------------------------------------------------ the scan
+    def _plant_rhs(self, params: Params):
+        joint_mode = self.joint_mode
+
+        def f(x, held):
+            omega, delta, tau, wind, payload = held
+            if joint_mode == "torque":
+                lo, hi = joint_torque_limits(params, x[15:18])
+                tau = jnp.clip(tau, lo, hi)
+            return plant_actuated(params, x, omega, delta, tau, Env(wind, payload),
+                                  joint_mode)[0]
+        return f
+
+    def _run_one(self, params: Params, bparams: Mapping[str, Any], x0: Array,
+                 exo: Mapping[str, Array]):
+        f = self._plant_rhs(params)
+        h = self.ts / self.n_sub
+        states0 = {b.name: b.init(params, bparams.get(b.name)) for b in self.blocks}
+
+        def body(carry, ex):
+            x, states, ok = carry
+            sig = dict(ex)
+            sig["x"] = x
+            new_states = {}
+            for b in self.blocks:
+                st, out = b.step(params, bparams.get(b.name), states[b.name],
+                                 {k: sig[k] for k in b.inputs})
+                new_states[b.name] = st
+                sig.update(out)
+            held = tuple(jnp.asarray(sig[k], dtype=float) for k in PLANT_INPUTS)
+            xn = x
+            for _ in range(self.n_sub):
+                xn = rk4_step(f, xn, held, h)
+            fin = jnp.all(jnp.isfinite(xn)) & ok
+            xn = jnp.where(fin, xn, x)
+            del sig["x"]
+            return (xn, new_states, fin), (xn, sig, fin)
+
+        (_, _, _), (xs, sigs, oks) = jax.lax.scan(body, (x0, states0, jnp.array(True)), exo)
+        return jnp.concatenate([x0[None], xs]), sigs, oks
+
+    def _run_batch(self, params, bparams, x0, exo, batched: bool):
+        if batched:
+            return jax.vmap(self._run_one, in_axes=(None, 0, 0, 0))(params, bparams, x0, exo)
+        return self._run_one(params, bparams, x0, exo)
+
+    def run(self, params: Params, bparams: Mapping[str, Any], x0, exo: Mapping[str, Any], *,
+            batched: bool = False, check: bool = True) -> LoopResult:
+        """Simulate; ``exo[name]`` has one row per sample (a leading batch axis if batched).
+
+        Parameters
+        ----------
+        params : Params
+            Physical parameters (shared by the batch).
+        bparams : mapping block name → pytree
+            Each block's parameters (stacked along a leading axis if ``batched``).
+        x0 : array_like, (18,) or (batch, 18)
+            Initial plant state.
+        exo : mapping name → array, (N, …) or (batch, N, …)
+            The exogenous signals named at construction.
+        batched : bool
+            ``vmap`` over the leading axis of ``bparams``, ``x0`` and ``exo``.
+        check : bool
+            Raise :class:`SimulationDiverged` if a state became non-finite.
+
+        Returns
+        -------
+        LoopResult
+        """
+        missing = sorted(set(self.exogenous) - set(exo))
+        extra = sorted(set(exo) - set(self.exogenous))
+        if missing or extra:
+            raise WiringError(f"exogenous signals: missing {missing}, unexpected {extra}; "
+                              f"expected {sorted(self.exogenous)}")
+        lead = 1 if batched else 0
+        lengths = {k: np.shape(v)[lead] for k, v in exo.items()}
+        if len(set(lengths.values())) != 1:
+            raise WiringError(f"exogenous signals differ in length (samples): {lengths}")
+        n = next(iter(lengths.values()))
+        exo_j = {k: jnp.asarray(v, dtype=float) for k, v in exo.items()}
+        x0 = jnp.asarray(x0, dtype=float)
+        xs, sigs, oks = self._run(params, bparams, x0, exo_j, batched=batched)
+        res = LoopResult(t=np.arange(n) * self.ts, x=np.asarray(xs),
+                         signals={k: np.asarray(v) for k, v in sigs.items()}, ok=np.asarray(oks))
+        if check:
+            check_result(res, self.ts)
+        return res
+
+
+def check_result(res: LoopResult, ts: float) -> None:
+    """Raise :class:`SimulationDiverged` for the first run whose state became non-finite."""
+    ok = res.ok.reshape(-1, res.ok.shape[-1])
+    xs = res.x.reshape(-1, *res.x.shape[-2:])
+    for i in range(ok.shape[0]):
+        if not ok[i].all():
+            k = int(np.argmin(ok[i]))
+            err = SimulationDiverged(k * ts, xs[i, k], STATE_NAMES)
+            if ok.shape[0] > 1:
+                err.args = (f"run {i} of the batch: {err.args[0]}",)
+            err.run = i
+            raise err
+
+
+# ---------------------------------------------------------------------------- the blocks
+
+
+def sensor_sigma(params: Params) -> np.ndarray:
+    """Per-sample standard deviations (18,) of the measured state (``params.sensor``).
+
+    Position, attitude, velocity as given; rates from the gyro density × √bandwidth; joint
+    angles and rates from the servo encoder. SI units, radians.
+    """
+    s = params.sensor
+    gyro = float(s.gyro_noise_density) * math.sqrt(float(s.bandwidth))
+    return np.array([s.position_noise] * 3 + [s.attitude_noise] * 3 + [s.velocity_noise] * 3
+                    + [gyro] * 3 + [s.joint_angle_noise] * 3 + [s.joint_rate_noise] * 3,
+                    dtype=float)
+
+
+def sensor_noise(params: Params, n: int, seed: int) -> np.ndarray:
+    """Pre-drawn measurement noise (n, 18): N(0, σ²) per entry, σ from :func:`sensor_sigma`.
+
+    Seeded NumPy PCG64: the same seed gives the same noise on every machine.
+    """
+    if not (isinstance(seed, int | np.integer) and seed >= 0):
+        raise ValueError(f"seed = {seed!r}: must be a non-negative integer")
+    rng = np.random.default_rng(int(seed))
+    return rng.standard_normal((int(n), 18)) * sensor_sigma(params)
+
+
+def sensor_block(delay: int = 0) -> Block:
+    """``x, noise → y``: y = x + noise, delayed by ``delay`` whole samples (static)."""
+    if not (isinstance(delay, int) and 0 <= delay <= 100):
+        raise WiringError(f"sensor delay = {delay!r} samples: allowed 0..100")
+
+    def init(params, bp):
+        return (jnp.zeros((delay, 18)), jnp.asarray(False)) if delay else ()
+
+    def step(params, bp, state, s):
+        y = s["x"] + s["noise"]
+        if not delay:
+            return state, {"y": y}
+        # FIFO of past measurements; until it has filled, the first measurement is repeated
+        buf, started = state
+        buf = jnp.where(started, buf, jnp.broadcast_to(y, buf.shape))
+        return (jnp.concatenate([buf[1:], y[None]]), jnp.asarray(True)), {"y": buf[0]}
+
+    return Block("sensor", ("x", "noise"), ("y",), init, step)
+
+
+def _wrap(a):
+    return jnp.mod(a + jnp.pi, 2 * jnp.pi) - jnp.pi
+
+
+def outer_block() -> Block:
+    """``y, p_ref → r_b``: outer PD (eq. 28), derivative on the measurement (module doc).
+
+    bp: ``kp`` (4,) [1/s], ``kd`` (4,) [-], ``a`` = exp(−ts/τ_d), ``tau_d`` [s].
+    """
+
+    def init(params, bp):
+        return {"z": jnp.zeros(4), "started": jnp.asarray(False)}
+
+    def step(params, bp, state, s):
+        y, ref = s["y"], s["p_ref"]
+        p = jnp.stack([y[0], y[1], y[2], y[5]])
+        z = jnp.where(state["started"], state["z"], p)  # no derivative kick at start
+        deriv = (p - z) / bp["tau_d"]
+        e = ref - p
+        e = e.at[3].set(_wrap(e[3]))
+        v = bp["kp"] * e - bp["kd"] * deriv  # earth-frame velocity, yaw-rate command
+        c, sn = jnp.cos(y[5]), jnp.sin(y[5])
+        r_b = jnp.stack([c * v[0] + sn * v[1], -sn * v[0] + c * v[1], v[2], v[3]])
+        zn = bp["a"] * z + (1.0 - bp["a"]) * p
+        return {"z": zn, "started": jnp.asarray(True)}, {"r_b": r_b}
+
+    return Block("outer", ("y", "p_ref"), ("r_b",), init, step)
+
+
+def _xb(y, bp, psi_ref):
+    xb = y[jnp.array(XB_INDEX)] - bp["x_trim9"]
+    return xb.at[8].set(_wrap(y[5] - psi_ref))
+
+
+def l1_block() -> Block:
+    """``y, r_b, p_ref → u_ref, f_hat``: L1 loop (eq. 38) or pass-through (``enabled``).
+
+    bp: ``l1`` (:class:`~tandemarm.control.l1.L1Params`), ``enabled`` (0 or 1),
+    ``x_trim9`` (9,) trim of x_b, ``u_ref_max`` (4,) bound on the inner loop's reference
+    [m/s, m/s, m/s, rad/s] (``inf``: none); the predictor takes the bounded command.
+    """
+    from tandemarm.control import l1
+
+    def init(params, bp):
+        return l1.init(bp["l1"])
+
+    def step(params, bp, state, s):
+        xb = _xb(s["y"], bp, s["p_ref"][3])
+        st, u_ad = l1.step(bp["l1"], state, xb, s["r_b"])
+        # reference limiter with the limited command in the predictor (anti-windup: the
+        # state predictor (31) is driven by what the inner loop actually receives)
+        lim = bp["u_ref_max"]
+        u_cl = jnp.clip(u_ad, -lim, lim)
+        st = st._replace(x_bar=st.x_bar + bp["l1"].PhiB @ (u_cl - u_ad), u=u_cl)
+        e = bp["enabled"]
+        u_ref = e * u_cl + (1.0 - e) * jnp.clip(s["r_b"], -lim, lim)
+        return st, {"u_ref": u_ref, "f_hat": st.f_hat * e}
+
+    return Block("l1", ("y", "r_b", "p_ref"), ("u_ref", "f_hat"), init, step)
+
+
+def inner_block() -> Block:
+    """``y, u_ref, p_ref → u_b``: static H∞ loop of eq. (24) about the trim.
+
+    bp: ``Kb`` (4, 9), ``Kf`` (4, 4), ``C`` (4, 9), ``ub_trim`` (4,), ``x_trim9`` (9,).
+    """
+
+    def init(params, bp):
+        return ()
+
+    def step(params, bp, state, s):
+        xb = _xb(s["y"], bp, s["p_ref"][3])
+        du = bp["Kf"] @ (s["u_ref"] - bp["C"] @ xb) - bp["Kb"] @ xb
+        return state, {"u_b": bp["ub_trim"] + du}
+
+    return Block("inner", ("y", "u_ref", "p_ref"), ("u_b",), init, step)
+
+
+def arm_block() -> Block:
+    """``y, q_ref, payload_est → tau_cmd``: computed-torque PID (:mod:`tandemarm.control.arm`).
+
+    bp: a :class:`~tandemarm.control.arm.ComputedTorque`; its payload is replaced by the
+    ``payload_est`` signal [kg] (what the controller is told is in the gripper).
+    """
+
+    def init(params, bp):
+        return bp.init(params)
+
+    def step(params, bp, state, s):
+        ct = dataclasses.replace(bp, payload=s["payload_est"])
+        st, tau = ct.step(params, state, s["y"], s["q_ref"])
+        return st, {"tau_cmd": tau}
+
+    return Block("arm", ("y", "q_ref", "payload_est"), ("tau_cmd",), init, step)
+
+
+def actuator_block() -> Block:
+    """``u_b, tau_cmd → omega, delta, tau`` with the actuator limits and saturation flags.
+
+    ``sat_omega`` (4,), ``sat_delta`` (2,), ``sat_tau`` (3,): 1.0 where the command was
+    clipped in that sample (the torque–speed line acts later, inside the plant).
+    """
+
+    def init(params, bp):
+        return ()
+
+    def step(params, bp, state, s):
+        mx = params.mixer
+        om, de = mixer(params, s["u_b"])
+        om_c = jnp.clip(om, mx.omega_min, mx.omega_max)
+        de_c = jnp.clip(de, -mx.delta_max, mx.delta_max)
+        tmax = params.joint.torque_max
+        tau = jnp.clip(s["tau_cmd"], -tmax, tmax)
+        return state, {"omega": om_c, "delta": de_c, "tau": tau,
+                       "sat_omega": (om_c != om).astype(float),
+                       "sat_delta": (de_c != de).astype(float),
+                       "sat_tau": (jnp.abs(s["tau_cmd"]) >= tmax * (1 - 1e-12)).astype(float)}
+
+    return Block("actuators", ("u_b", "tau_cmd"),
+                 ("omega", "delta", "tau", "sat_omega", "sat_delta", "sat_tau"), init, step)
+
+
+#: Exogenous signals of the composite loop, per sample.
+COMPOSITE_EXOGENOUS = ("p_ref", "q_ref", "payload", "payload_est", "wind", "noise")
+
+
+@functools.lru_cache(maxsize=16)
+def composite_loop(ts: float = 0.01, delay: int = 0, n_sub: int | None = None) -> Loop:
+    """The composite closed loop of the paper (module docstring), cached per structure.
+
+    Exogenous signals (one row per sample): ``p_ref`` (4: x, y, z [m], ψ [rad]), ``q_ref``
+    (9: q, q̇, q̈ [rad, rad/s, rad/s²]), ``payload`` (kg, in the gripper), ``payload_est``
+    (kg, what the arm controller assumes), ``wind`` (3, m/s, earth frame), ``noise`` (18,
+    sensor noise added to the state).
+    """
+    blocks = [sensor_block(delay), outer_block(), l1_block(), inner_block(), arm_block(),
+              actuator_block()]
+    return Loop(blocks, COMPOSITE_EXOGENOUS, ts=ts, n_sub=n_sub)
+
+
+def composite_block_params(design, *, adaptive: bool, arm=None,
+                           u_ref_max=np.inf) -> dict[str, Any]:
+    """Block parameters of :func:`composite_loop` from a
+    :class:`~tandemarm.control.composite.CompositeDesign`.
+
+    Parameters
+    ----------
+    design : CompositeDesign
+    adaptive : bool
+        True: the L1 loop is in the loop (AC); False: the basic controller (BC).
+    arm : ComputedTorque, optional
+        Arm controller; default :func:`tandemarm.control.arm.computed_torque` at the design's
+        sample time.
+    u_ref_max : float or (4,)
+        Bound on the inner loop's reference (``l1`` block); default none.
+    """
+    from tandemarm.control.arm import computed_torque
+
+    f = jnp.asarray
+    xt9 = f(np.asarray(design.x_trim)[list(XB_INDEX)])
+    return {
+        "outer": {"kp": f(design.kp), "kd": f(design.kd), "tau_d": f(design.tau_d),
+                  "a": f(math.exp(-design.ts / design.tau_d))},
+        "l1": {"l1": design.l1_params(), "enabled": f(1.0 if adaptive else 0.0),
+               "x_trim9": xt9, "u_ref_max": f(np.broadcast_to(np.asarray(u_ref_max, float),
+                                                              (4,)))},
+        "inner": {"Kb": f(design.Kb), "Kf": f(design.Kf), "C": f(design.C),
+                  "ub_trim": f(design.ub_trim), "x_trim9": xt9},
+        "arm": arm if arm is not None else computed_torque(ts=design.ts),
+    }

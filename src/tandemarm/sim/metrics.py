@@ -1,0 +1,240 @@
+"""Quantities derived from closed-loop runs and the figures of merit of section 4.
+
+* :func:`derived`: the gripper position in the earth frame, the arm's true disturbance on
+  the vehicle and the lumped disturbance of the L1 loop's nominal model (for Fig. 19);
+* :func:`step_response`: rise, response (±5 %) and settling (±2 %) times, overshoot and
+  steady-state error of a step;
+* :func:`scenario_metrics`: the JSON-ready metrics of one scenario (Table 3 RMSE, step
+  figures, end-effector error statistics, actuator limits hit).
+
+The arm's disturbance (eq. 29's ``f`` due to the arm): with the plant's exact accelerations
+ν̇ at each sample, the generalized force of the whole system is ``rnea(q, ν, ν̇, g_b)``; its
+base part minus the vehicle's own rigid-body terms ``[m_b (v̇ + ω × v − g_b), I_b ω̇ +
+ω × I_b ω]`` is the wrench the vehicle exerts on the arm, so the arm's wrench on the vehicle
+is its negative. As accelerations (:func:`tandemarm.control.l1.wrench_to_f`: ``F/(m_b + m_arm)``,
+``I_b⁻¹ M``) and relative to its value at the trim (the hover trim already carries the arm at
+rest), it is ``f_arm``. The L1 loop estimates more than that: everything its nominal model
+(eq. 29 on the design's linear model) misses, ``f_lumped = ẋ_b − (A_ad x_b + B_ad u_ref)`` on
+the kept states, which is what ``f̂`` converges to.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from tandemarm.params import Params
+
+__all__ = ["LOST_ATTITUDE_DEG", "LOST_DISTANCE_M", "derived", "lost_control", "rmse",
+           "scenario_metrics", "step_response"]
+
+_L1_STATES = ("u", "v", "w", "p", "q", "r", "phi", "theta")
+
+
+def _ee_world(params: Params, x):
+    from tandemarm.model.multibody import end_effector
+    from tandemarm.model.rotations import euler_to_rotation
+
+    R = euler_to_rotation(x[3], x[4], x[5])
+    return x[0:3] + R @ end_effector(params.arm, x[12:15])
+
+
+def _derivatives(params: Params, x, omega, delta, tau, wind, payload):
+    from tandemarm.model import multibody as mb
+    from tandemarm.model.plant import Env, plant_actuated
+    from tandemarm.model.rotations import euler_to_rotation
+    from tandemarm.sim.closed_loop import joint_torque_limits
+
+    lo, hi = joint_torque_limits(params, x[15:18])
+    xdot = plant_actuated(params, x, omega, delta, jnp.clip(tau, lo, hi), Env(wind, payload))[0]
+    R = euler_to_rotation(x[3], x[4], x[5])
+    g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
+    nu = jnp.concatenate([x[6:12], x[15:18]])
+    nudot = jnp.concatenate([xdot[6:12], xdot[15:18]])
+    Q = mb.rnea(params, x[12:15], nu, nudot, g_b, payload)
+    v, w = x[6:9], x[9:12]
+    m_b = params.vehicle.mass
+    I_b = jnp.asarray(params.vehicle.inertia)
+    F_veh = m_b * (xdot[6:9] + jnp.cross(w, v) - g_b)
+    M_veh = I_b @ xdot[9:12] + jnp.cross(w, I_b @ w)
+    F_arm, M_arm = -(Q[0:3] - F_veh), -(Q[3:6] - M_veh)
+    return xdot, F_arm, M_arm
+
+
+def _to_f(params: Params, F, M):
+    m_v = float(params.vehicle.mass) + float(np.sum(params.arm.link_mass))
+    alpha = np.linalg.solve(np.asarray(params.vehicle.inertia, float), np.asarray(M).T).T
+    return np.concatenate([np.asarray(F) / m_v, alpha, np.zeros((len(F), 2))], axis=1)
+
+
+def derived(params: Params, design, tr: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Derived records of one run (module docstring): ``ee`` (N, 3) gripper in the earth
+    frame [m], ``f_arm`` and ``f_lumped`` (N, 8) [m/s², rad/s², rad/s] on
+    [u v w p q r φ θ], ``xdot`` (N, 18)."""
+    n = tr["t"].shape[0]
+    x = jnp.asarray(tr["x"][:n])
+    ee = jax.vmap(lambda s: _ee_world(params, s))(x)
+    xdot, F, M = jax.vmap(lambda *a: _derivatives(params, *a))(
+        x, jnp.asarray(tr["omega"]), jnp.asarray(tr["delta"]), jnp.asarray(tr["tau"]),
+        jnp.asarray(tr["wind"]), jnp.asarray(tr["payload"]))
+    xt = jnp.asarray(design.x_trim)
+    zero = jnp.zeros(3)
+    _, F0, M0 = _derivatives(params, xt, *_trim_actuators(params, design), zero, 0.0)
+    f_arm = _to_f(params, np.asarray(F) - np.asarray(F0), np.asarray(M) - np.asarray(M0))
+    out = {"ee": np.asarray(ee), "f_arm": f_arm, "xdot": np.asarray(xdot)}
+    l1 = design.l1
+    if "A_ad" in l1:
+        from tandemarm.sim.closed_loop import XB_INDEX
+
+        idx = [XB_INDEX[i] for i in l1["keep"]]
+        xb = np.asarray(tr["x"][:n])[:, idx] - np.asarray(design.x_trim)[idx]
+        xbd = np.asarray(xdot)[:, idx]
+        A, B = np.asarray(l1["A_ad"]), np.asarray(l1["B_ad"])
+        out["f_lumped"] = xbd - xb @ A.T - np.asarray(tr["u_ref"]) @ B.T
+    return out
+
+
+def _trim_actuators(params: Params, design):
+    from tandemarm.model import multibody as mb
+    from tandemarm.model.plant import mixer
+    from tandemarm.model.rotations import euler_to_rotation
+
+    om, de = mixer(params, jnp.asarray(design.ub_trim))
+    xt = jnp.asarray(design.x_trim)
+    R = euler_to_rotation(xt[3], xt[4], xt[5])
+    g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
+    tau = mb.rnea(params, xt[12:15], jnp.zeros(9), jnp.zeros(9), g_b, 0.0)[6:9]
+    return om, de, tau
+
+
+LOST_ATTITUDE_DEG = 90.0  # deg, |φ| or |θ| beyond this: the vehicle has lost control
+LOST_DISTANCE_M = 100.0  # m from the origin: likewise
+
+
+def lost_control(tr: dict[str, np.ndarray]) -> float | None:
+    """First time [s] the run left the flight envelope (non-finite state, |φ| or |θ| >
+    :data:`LOST_ATTITUDE_DEG`, or farther than :data:`LOST_DISTANCE_M`), else None."""
+    x = tr["x"][: tr["t"].shape[0]]
+    bad = (~np.asarray(tr["ok"], bool) | ~np.all(np.isfinite(x), axis=1)
+           | (np.degrees(np.abs(x[:, 3:5])).max(axis=1) > LOST_ATTITUDE_DEG)
+           | (np.linalg.norm(x[:, 0:3], axis=1) > LOST_DISTANCE_M))
+    return float(tr["t"][np.argmax(bad)]) if bad.any() else None
+
+
+def rmse(e: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Root mean square along ``axis``."""
+    return np.sqrt(np.mean(np.square(e), axis=axis))
+
+
+def step_response(t: np.ndarray, y: np.ndarray, t_step: float, y0: float, amp: float
+                  ) -> dict[str, float]:
+    """Figures of a step of ``amp`` at ``t_step`` from ``y0``: rise 10→90 %, response
+    (last entry into ±5 %) and settling (±2 %) times after the step [s], overshoot [%],
+    steady-state error (mean of the last 2 s, in y's units)."""
+    m = t >= t_step
+    tt, yn = t[m] - t_step, (y[m] - y0) / amp
+    e = 1.0 - yn
+
+    def last_entry(band):
+        out = np.nonzero(np.abs(e) > band)[0]
+        if not out.size:
+            return 0.0
+        return float(tt[out[-1] + 1]) if out[-1] + 1 < tt.size else math.inf
+
+    def first(level):
+        k = np.nonzero(yn >= level)[0]
+        return float(tt[k[0]]) if k.size else math.inf
+
+    tail = t >= t[-1] - 2.0
+    return {"rise_time_s": first(0.9) - first(0.1), "response_time_5pct_s": last_entry(0.05),
+            "settling_time_2pct_s": last_entry(0.02),
+            "overshoot_pct": max(0.0, float(yn.max() - 1.0) * 100.0),
+            "steady_state_error": float(np.mean(amp + y0 - y[tail]))}
+
+
+def _limits(params: Params, tr: dict[str, np.ndarray]) -> dict[str, Any]:
+    t = tr["t"]
+    out: dict[str, Any] = {}
+    for k in ("sat_omega", "sat_delta", "sat_tau"):
+        hit = np.any(tr[k] > 0, axis=-1)
+        out[k.replace("sat_", "") + "_saturated_fraction"] = float(hit.mean())
+        out[k.replace("sat_", "") + "_first_saturated_s"] = (float(t[np.argmax(hit)])
+                                                              if hit.any() else None)
+    qd = np.abs(tr["x"][:-1, 15:18])
+    out["joint_speed_max_rad_s"] = float(qd.max())
+    out["joint_speed_limit_rad_s"] = float(params.joint.speed_max)
+    out["rotor_speed_max_rpm"] = float(tr["omega"].max() * 30 / math.pi)
+    out["rotor_speed_min_rpm"] = float(tr["omega"].min() * 30 / math.pi)
+    out["vane_max_deg"] = float(np.degrees(np.abs(tr["delta"]).max()))
+    out["attitude_max_deg"] = float(np.degrees(np.abs(tr["x"][:, 3:5]).max()))
+    out["finite"] = bool(np.all(tr["ok"]))
+    lost = lost_control(tr)
+    out["lost_control"] = lost is not None
+    out["lost_control_at_s"] = lost
+    return out
+
+
+def scenario_metrics(params: Params, sc, traj: dict, controllers) -> dict[str, Any]:
+    """JSON-ready metrics of one scenario (module docstring) with the paper's claims."""
+    from tandemarm.sim.scenarios import PAPER_CLAIMS, STEP_T, STEPS
+
+    m: dict[str, Any] = {"scenario": sc.name, "title": sc.title, "duration_s": sc.duration,
+                         "info": sc.info, "runs": {}}
+    for (label, c), tr in traj.items():
+        r: dict[str, Any] = {}
+        x = tr["x"][:-1]
+        t = tr["t"]
+        pref = tr["p_ref"]
+        e = np.stack([pref[:, 0] - x[:, 0], pref[:, 1] - x[:, 1], pref[:, 2] - x[:, 2],
+                      np.angle(np.exp(1j * (pref[:, 3] - x[:, 5])))], axis=1)
+        r["rmse"] = dict(zip(("x", "y", "z"), rmse(e[:, :3]).tolist(), strict=True))
+        r["rmse"]["psi_deg"] = float(np.degrees(rmse(e[:, 3])))
+        r["max_abs_error"] = dict(zip(("x", "y", "z"), np.abs(e[:, :3]).max(0).tolist(),
+                                      strict=True))
+        r["max_abs_error"]["psi_deg"] = float(np.degrees(np.abs(e[:, 3]).max()))
+        if sc.name == "1":
+            ax, i, amp = next(s for s in STEPS if label.startswith(s[0] + " "))
+            y = x[:, 5] if ax == "psi" else x[:, i]
+            r["step"] = step_response(t, y, STEP_T, float(y[0]), amp)
+            r["step"]["axis"], r["step"]["amplitude"] = ax, amp
+            if ax == "psi":
+                r["step"]["steady_state_error"] = math.degrees(r["step"]["steady_state_error"])
+        if "ee_ref" in tr:
+            ee_e = tr["ee"] - tr["ee_ref"]
+            r["ee_error"] = {"rms_m": dict(zip("xyz", rmse(ee_e).tolist(), strict=True)),
+                             "max_abs_m": dict(zip("xyz", np.abs(ee_e).max(0).tolist(),
+                                                   strict=True)),
+                             "max_norm_m": float(np.linalg.norm(ee_e, axis=1).max()),
+                             "rms_norm_m": float(rmse(np.linalg.norm(ee_e, axis=1)))}
+        if c == "ac" and "f_lumped" in tr:
+            fe = tr["f_hat"] - tr["f_lumped"]
+            skip = t >= 1.0
+            r["disturbance"] = {
+                "states": list(_L1_STATES),
+                "rms_f_hat": rmse(tr["f_hat"][skip]).tolist(),
+                "rms_f_lumped": rmse(tr["f_lumped"][skip]).tolist(),
+                "rms_f_arm": rmse(tr["f_arm"][skip]).tolist(),
+                "rms_estimation_error": rmse(fe[skip]).tolist()}
+        r["limits"] = _limits(params, tr)
+        m["runs"].setdefault(label, {})[c] = r
+    if sc.name == "2":
+        lab = sc.runs[0].label
+        m["table3"] = {"ours": {c: m["runs"][lab][c]["rmse"] for c in controllers},
+                       "paper": PAPER_CLAIMS["table3_rmse"]}
+        if set(controllers) >= {"bc", "ac"}:
+            o = m["table3"]["ours"]
+            m["table3"]["ac_over_bc"] = {k: o["ac"][k] / o["bc"][k] for k in o["bc"]}
+    if sc.name == "1":
+        m["response_time_5pct_s"] = {
+            c: {s[0]: m["runs"][f"{s[0]} step"][c]["step"]["response_time_5pct_s"]
+                for s in STEPS} for c in controllers}
+        m["paper_response_s"] = PAPER_CLAIMS["scenario1_response_s"]
+    if sc.name.startswith("3"):
+        m["ee_error_max_norm_m"] = {c: m["runs"][sc.runs[0].label][c]["ee_error"]["max_norm_m"]
+                                    for c in controllers}
+        m["paper_ee_error_m"] = PAPER_CLAIMS["scenario3_ee_error_m"].get(sc.name)
+    return m

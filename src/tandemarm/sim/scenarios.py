@@ -1,0 +1,376 @@
+"""The simulation study of the paper's section 4: scenarios 1, 2, 3.1–3.3, their metrics.
+
+A scenario is data (:class:`Scenario`: one or more :class:`RunSpec` of exogenous signals)
+run through the composite closed loop (:func:`tandemarm.sim.closed_loop.composite_loop`)
+with the basic controller (BC: H∞ inner loop + PD) and/or the adaptive one (AC: + L1 loop).
+All runs of a call are batched (``vmap``) and padded to a common length, so one compilation
+serves every scenario (``tandemarm reproduce``).
+
+Scenario definitions (the paper gives the kind of test, not the amplitudes or the timing;
+every choice below is ours and stated):
+
+``"1"`` — steps, arm held at (0°, 90°, 0°)
+    Four runs, one step each at t = 1 s: x +1 m, y +1 m, z −1 m (climb; z is down), ψ +30°;
+    15 s each.
+``"2"`` — random joint motions, platform holding the origin
+    60 s. Each joint follows ``q_i(t) = q0_i + w(t) (c_i + h_i tanh(s_i(t)) − q0_i)``: the
+    seeded band-limited signal ``s_i`` is unit-variance white noise through a third-order
+    low-pass ``(1/(τ s + 1))³`` with corner ``f_c`` = :data:`JOINT_CORNER_HZ` (0.3 Hz; one-sided
+    PSD ∝ 1/(1 + (f/f_c)²)³, scaled to unit variance), ``c_i ± h_i`` is the joint range of
+    Table 2 less a 5° margin, ``tanh`` keeps it inside, and ``w`` is a smooth 0→1 ramp over
+    the first 3 s from the initial posture. q̇ and q̈ are exact derivatives of the sampled
+    filter (computed in closed form along the recursion). With 0.3 Hz the joints move up to
+    ≈ 1.5 rad/s (limit 4.8) and ≈ 5 rad/s².
+``"3.1"``, ``"3.2"``, ``"3.3"`` — end-effector trajectory in the Y–Z plane
+    25 s. From the initial posture (gripper 0.39 m below the CG) through :data:`EE_POINTS`
+    (Σb, m) and back, with 3 s at each point: joint-space quintic moves of 1.5 s between the
+    closed-form inverse-kinematics solutions of the points (:func:`_ee_path`). The reference
+    of the gripper in the earth frame is the vehicle's ideal hover pose plus the forward
+    kinematics of that joint reference. 3.1 nominal; 3.2 a
+    100 g object grasped at t = 1 s at the initial posture (the arm controller is told its
+    mass at the grasp; the platform controllers are not); 3.3 Dryden gusts
+    (:mod:`tandemarm.env.wind`, ``light`` by default, at 2 m altitude, convection speed
+    V_REF), seeded.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from tandemarm.params import Params
+
+__all__ = [
+    "CONTROLLERS",
+    "EE_POINTS",
+    "JOINT_CORNER_HZ",
+    "PAPER_CLAIMS",
+    "SCENARIOS",
+    "RunSpec",
+    "Scenario",
+    "ScenarioResult",
+    "build_scenario",
+    "random_joint_motion",
+    "run_scenarios",
+]
+
+SCENARIOS = ("1", "2", "3.1", "3.2", "3.3")
+CONTROLLERS = ("bc", "ac")
+JOINT_CORNER_HZ = 0.3  # Hz, corner of the random joint motion (scenario 2)
+JOINT_MARGIN_DEG = 5.0  # deg, kept from each joint limit (scenario 2)
+EE_POINTS = ((0.0, 0.10, 0.32), (0.0, 0.20, 0.28), (0.0, 0.20, 0.18), (0.0, 0.10, 0.20))  # m, Σb
+EE_MOVE_S = 1.5  # s, each straight move of scenario 3
+EE_DWELL_S = 3.0  # s, at each point ("each point staying for 3 seconds", sec. 4)
+GRASP_T = 1.0  # s, scenario 3.2: the object is grasped at the initial posture
+GRASP_MASS = 0.1  # kg, "a 100 g object" (sec. 4)
+STEP_T = 1.0  # s, scenario 1 step time
+STEPS = (("x", 0, 1.0), ("y", 1, 1.0), ("z", 2, -1.0), ("psi", 3, math.radians(30.0)))
+DURATION = {"1": 15.0, "2": 60.0, "3.1": 25.0, "3.2": 25.0, "3.3": 25.0}
+GUST_ALTITUDE = 2.0  # m, hover height for the Dryden scales (scenario 3.3)
+
+#: The paper's claims (section 4) that the generated tables put beside ours.
+PAPER_CLAIMS: dict[str, Any] = {
+    "table3_rmse": {"bc": {"x": 0.0981, "y": 0.1359, "z": 0.0759, "psi_deg": 8.8462},
+                    "ac": {"x": 0.0782, "y": 0.0810, "z": 0.0750, "psi_deg": 9.0389}},
+    "scenario1_response_s": {"bc": {"x": 4.0, "y": 4.0, "z": 3.0, "psi": 2.5},
+                             "ac": {"x": 2.5, "y": 2.0, "z": 3.0, "psi": 2.5}},
+    "scenario3_ee_error_m": {"3.1": 0.01, "3.2": 0.02},
+}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run: exogenous signals per sample (without the sensor noise, drawn per seed)."""
+
+    label: str
+    p_ref: np.ndarray  # (N, 4) x, y, z [m], ψ [rad]
+    q_ref: np.ndarray  # (N, 9) q, q̇, q̈
+    payload: np.ndarray  # (N,) kg in the gripper
+    payload_est: np.ndarray  # (N,) kg the arm controller assumes
+    wind: np.ndarray  # (N, 3) m/s, earth frame
+    ee_ref: np.ndarray | None = None  # (N, 3) gripper reference, earth frame [m]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named scenario: its runs and duration."""
+
+    name: str
+    title: str
+    duration: float
+    runs: tuple[RunSpec, ...]
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def _n(duration: float, ts: float) -> int:
+    return round(duration / ts)
+
+
+def _hold_arm(params: Params, n: int) -> np.ndarray:
+    q = np.zeros((n, 9))
+    q[:, :3] = np.asarray(params.arm.q0)
+    return q
+
+
+def _smoothstep(t: np.ndarray, t0: float, T: float) -> tuple[np.ndarray, ...]:
+    """Quintic 0→1 over [t0, t0 + T]: value, first and second time derivatives."""
+    s = np.clip((t - t0) / T, 0.0, 1.0)
+    v = s**3 * (10 - 15 * s + 6 * s * s)
+    d = 30 * s**2 * (1 - s) ** 2 / T
+    dd = 60 * s * (1 - s) * (1 - 2 * s) / T**2
+    inside = (t > t0) & (t < t0 + T)
+    return v, np.where(inside, d, 0.0), np.where(inside, dd, 0.0)
+
+
+def random_joint_motion(params: Params, n: int, ts: float, seed: int,
+                        corner_hz: float = JOINT_CORNER_HZ, ramp_s: float = 3.0) -> np.ndarray:
+    """Band-limited random joint references (n, 9) [rad, rad/s, rad/s²] (module docstring).
+
+    The filter ``(1/(τ s + 1))³`` (τ = 1/(2π f_c)) is discretized exactly for white noise
+    (Φ = e^{AT}, Q_d = P − Φ P Φᵀ with the stationary covariance P, started from P), and the
+    output is scaled so the stationary ``s_i`` has unit variance; the chain's states give
+    ṡ and s̈ exactly (the noise drives only the first state). Seeded NumPy PCG64.
+    """
+    if not corner_hz > 0:
+        raise ValueError(f"corner_hz = {corner_hz}: must be > 0")
+    rng = np.random.default_rng(seed)
+    tau = 1.0 / (2 * math.pi * corner_hz)
+    # chain: x1' = (-x1 + η)/τ, x2' = (-x2 + x1)/τ, x3' = (-x3 + x2)/τ ; s = x3
+    A = (np.diag([-1.0, -1.0, -1.0]) + np.diag([1.0, 1.0], -1)) / tau
+    Bw = np.array([1.0 / tau, 0.0, 0.0])
+    import scipy.linalg
+
+    Phi = scipy.linalg.expm(A * ts)
+    P = scipy.linalg.solve_continuous_lyapunov(A, -np.outer(Bw, Bw))  # unit-intensity noise
+    Qd = P - Phi @ P @ Phi.T
+    Lq = np.linalg.cholesky(Qd + 1e-18 * np.eye(3))
+    scale = 1.0 / math.sqrt(P[2, 2])
+    lo = np.asarray(params.arm.q_min) + math.radians(JOINT_MARGIN_DEG)
+    hi = np.asarray(params.arm.q_max) - math.radians(JOINT_MARGIN_DEG)
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    q0 = np.asarray(params.arm.q0)
+    t = np.arange(n) * ts
+    w, wd, wdd = _smoothstep(t, 0.0, ramp_s)
+    out = np.zeros((n, 9))
+    x = np.linalg.cholesky(P + 1e-18 * np.eye(3)) @ rng.standard_normal((3, 3))  # 3 joints
+    for k in range(n):
+        s = x[2] * scale
+        sd = (A @ x)[2] * scale  # ṡ = (x2 − x3)/τ, exact (no noise in the x3 row)
+        sdd = (A @ A @ x)[2] * scale  # s̈ (the noise enters x1 only)
+        th = np.tanh(s)
+        g = c + h * th
+        gd = h * (1 - th**2) * sd
+        gdd = h * ((1 - th**2) * sdd - 2 * th * (1 - th**2) * sd**2)
+        out[k, 0:3] = q0 + w[k] * (g - q0)
+        out[k, 3:6] = wd[k] * (g - q0) + w[k] * gd
+        out[k, 6:9] = wdd[k] * (g - q0) + 2 * wd[k] * gd + w[k] * gdd
+        x = Phi @ x + Lq @ rng.standard_normal((3, 3))
+    return out
+
+
+def _ee_path(params: Params, n: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gripper path (n, 3) in Σb and the joint references (n, 9) of scenario 3.
+
+    Joint-space quintic moves between the inverse-kinematics solutions of the waypoints (the
+    initial posture is the stretched-arm singularity, where a straight Cartesian start would
+    need an unbounded elbow acceleration); the gripper reference is the forward kinematics of
+    the joint reference, so the two are consistent. Derivatives are exact.
+    """
+    from tandemarm.control.arm import inverse_kinematics
+    from tandemarm.model.multibody import end_effector
+
+    q0 = np.asarray(params.arm.q0, dtype=float)
+    qs = [q0]
+    for p in EE_POINTS:
+        qs.append(inverse_kinematics(params.arm, np.asarray(p, float), qs[-1]))
+    qs.append(q0)
+    t = np.arange(n) * ts
+    q = np.zeros((n, 9))
+    q[:, :3] = q0
+    t0 = STEP_T
+    for a, b in itertools.pairwise(qs):
+        v, d, dd = _smoothstep(t, t0, EE_MOVE_S)
+        seg = t >= t0
+        q[seg, 0:3] = a + v[seg, None] * (b - a)
+        q[seg, 3:6] = d[seg, None] * (b - a)
+        q[seg, 6:9] = dd[seg, None] * (b - a)
+        t0 += EE_MOVE_S + EE_DWELL_S
+    path = np.asarray(jax.vmap(lambda qq: end_effector(params.arm, qq))(jnp.asarray(q[:, :3])))
+    return path, q
+
+
+def build_scenario(name: str, params: Params, *, ts: float = 0.01, seed: int = 0,
+                   gust: str = "light") -> Scenario:
+    """The exogenous signals of scenario ``name`` (module docstring); wind and random
+    motions seeded by ``seed``."""
+    from tandemarm.env.wind import V_REF, dryden_series, wind_ned
+
+    if name not in SCENARIOS:
+        raise ValueError(f"scenario {name!r}: allowed {SCENARIOS}")
+    dur = DURATION[name]
+    n = _n(dur, ts)
+    zeros = np.zeros(n)
+    calm = np.zeros((n, 3))
+    if name == "1":
+        runs = []
+        t = np.arange(n) * ts
+        for label, i, amp in STEPS:
+            pref = np.zeros((n, 4))
+            pref[t >= STEP_T, i] = amp
+            runs.append(RunSpec(f"{label} step", pref, _hold_arm(params, n), zeros, zeros,
+                                calm))
+        return Scenario(name, "steps in x, y, z and psi, arm at (0, 90, 0) deg", dur,
+                        tuple(runs), {"steps": [(a, amp) for a, _, amp in STEPS],
+                                      "step_time_s": STEP_T})
+    if name == "2":
+        q = random_joint_motion(params, n, ts, seed)
+        return Scenario(name, "random joint motions, platform holding position", dur,
+                        (RunSpec("random joints", np.zeros((n, 4)), q, zeros, zeros, calm),),
+                        {"corner_hz": JOINT_CORNER_HZ, "seed": seed,
+                         "joint_margin_deg": JOINT_MARGIN_DEG})
+    path, q = _ee_path(params, n, ts)
+    payload = zeros.copy()
+    wind = calm
+    info: dict[str, Any] = {"points_b_m": [list(p) for p in EE_POINTS], "move_s": EE_MOVE_S,
+                            "dwell_s": EE_DWELL_S}
+    if name == "3.2":
+        payload = np.where(np.arange(n) * ts >= GRASP_T, GRASP_MASS, 0.0)
+        info.update(grasp_mass_kg=GRASP_MASS, grasp_time_s=GRASP_T)
+    if name == "3.3":
+        g = dryden_series(n, ts, seed, gust, GUST_ALTITUDE, V_REF)
+        wind = np.asarray(wind_ned(np.zeros(3), g))
+        info.update(gust=gust, gust_altitude_m=GUST_ALTITUDE, convection_speed_ms=V_REF,
+                    seed=seed, gust_rms_ms=np.sqrt(np.mean(g**2, axis=0)).tolist())
+    # gripper reference in the earth frame: the ideal hover pose (origin, trim attitude ≈ 0)
+    titles = {"3.1": "end-effector trajectory, nominal",
+              "3.2": "end-effector trajectory, 100 g object grasped",
+              "3.3": f"end-effector trajectory, Dryden gusts ({gust})"}
+    return Scenario(name, titles[name], dur,
+                    (RunSpec("end effector", np.zeros((n, 4)), q, payload, payload, wind,
+                             ee_ref=path),), info)
+
+
+# ------------------------------------------------------------------------------- running
+
+
+@dataclass
+class ScenarioResult:
+    """Trajectories and metrics of one scenario, per run and controller.
+
+    ``traj[(run_label, controller)]`` is a dict of NumPy arrays: ``t`` (N,), ``x`` (N+1, 18),
+    the signals of the loop (N, …) and derived ones (``ee``, ``ee_ref`` (N, 3) earth frame,
+    ``f_arm``, ``f_lumped`` (N, 8) for AC). ``metrics`` is JSON-ready.
+    """
+
+    scenario: Scenario
+    controllers: tuple[str, ...]
+    gains: str
+    traj: dict[tuple[str, str], dict[str, np.ndarray]]
+    metrics: dict[str, Any]
+
+
+def run_scenarios(names: Sequence[str], params: Params | None = None, *,
+                  controllers: Sequence[str] = CONTROLLERS, gains: str = "ours", seed: int = 0,
+                  noise: bool = False, delay: bool = False, gust: str = "light",
+                  design=None, progress: Callable[[str], None] | None = None
+                  ) -> dict[str, ScenarioResult]:
+    """Run scenarios with the given controllers, all in one batch (module docstring).
+
+    Parameters
+    ----------
+    names : sequence of str
+        Scenario names from :data:`SCENARIOS`.
+    params : Params, optional
+        Default ``load_params()``.
+    controllers : sequence of {"bc", "ac"}
+    gains : {"ours", "paper"}
+        Reading of the gains (:mod:`tandemarm.control.composite`).
+    seed : int
+        Seeds the random joint motion, the gusts and the sensor noise.
+    noise, delay : bool
+        Add sensor noise (``params.sensor``) / a latency of ``params.sensor.delay``.
+    gust : {"light", "moderate", "severe"}
+        Dryden severity of scenario 3.3.
+    design : CompositeDesign, optional
+        Use this design instead of :func:`~tandemarm.control.composite.design_composite`.
+    progress : callable(str), optional
+
+    Returns
+    -------
+    dict name → ScenarioResult
+    """
+    from tandemarm.control.composite import design_composite
+    from tandemarm.params import load_params
+    from tandemarm.sim import metrics as met
+    from tandemarm.sim.closed_loop import composite_block_params, composite_loop, sensor_noise
+
+    say = progress or (lambda s: None)
+    params = load_params() if params is None else params
+    names = list(dict.fromkeys(names))
+    bad = [n for n in names if n not in SCENARIOS]
+    if bad or not names:
+        raise ValueError(f"scenario(s) {bad or names}: allowed {SCENARIOS}")
+    controllers = tuple(dict.fromkeys(controllers))
+    if not controllers or any(c not in CONTROLLERS for c in controllers):
+        raise ValueError(f"controllers {controllers}: allowed {CONTROLLERS}")
+    if not (isinstance(seed, int) and seed >= 0):
+        raise ValueError(f"seed = {seed!r}: must be a non-negative integer")
+    if design is None:
+        design = design_composite(params, gains, progress=say)
+    ts = design.ts
+    delay_n = round(float(params.sensor.delay) / ts) if delay else 0
+    loop = composite_loop(ts, delay_n)
+    say(f"building scenario signals {', '.join(names)} (seed {seed})")
+    scen = {n: build_scenario(n, params, ts=ts, seed=seed, gust=gust) for n in names}
+    n_max = max(_n(s.duration, ts) for s in scen.values())
+    jobs, bps, x0s, exos = [], [], [], []
+    bp_ctrl = {c: composite_block_params(design, adaptive=(c == "ac")) for c in controllers}
+    for name, sc in scen.items():
+        for r_i, run in enumerate(sc.runs):
+            n = run.p_ref.shape[0]
+            pad = n_max - n
+            base = {"p_ref": run.p_ref, "q_ref": run.q_ref, "payload": run.payload,
+                    "payload_est": run.payload_est, "wind": run.wind}
+            base = {k: np.concatenate([v, np.repeat(v[-1:], pad, axis=0)]) if pad else v
+                    for k, v in base.items()}
+            if base["q_ref"].shape[0] and pad:
+                base["q_ref"][n:, 3:] = 0.0  # hold the last joint reference at rest
+            nz = (sensor_noise(params, n_max, seed * 1000 + 17 * r_i + len(name))
+                  if noise else np.zeros((n_max, 18)))
+            base["noise"] = nz
+            for c in controllers:
+                jobs.append((name, run.label, c, n))
+                bps.append(bp_ctrl[c])
+                x0s.append(np.asarray(design.x_trim))
+                exos.append(base)
+    say(f"simulating {len(jobs)} runs x {n_max * ts:g} s in one batch "
+        "(the first call compiles the loop, ~30 s)")
+    bp = jax.tree.map(lambda *a: jnp.stack(a), *bps)
+    exo = {k: np.stack([e[k] for e in exos]) for k in exos[0]}
+    res = loop.run(params, bp, np.stack(x0s), exo, batched=True, check=False)
+    say("post-processing: end effector, disturbances, metrics")
+    out: dict[str, ScenarioResult] = {}
+    for name, sc in scen.items():
+        traj = {}
+        for j, (nm, label, c, n) in enumerate(jobs):
+            if nm != name:
+                continue
+            tr = {"t": res.t[:n], "x": res.x[j, :n + 1], "ok": res.ok[j, :n]}
+            tr.update({k: v[j, :n] for k, v in res.signals.items() if k != "noise"})
+            run = next(r for r in sc.runs if r.label == label)
+            if run.ee_ref is not None:
+                tr["ee_ref"] = run.ee_ref + np.asarray(design.x_trim[0:3])
+            tr.update(met.derived(params, design, tr))
+            traj[(label, c)] = tr
+        metrics = met.scenario_metrics(params, sc, traj, controllers)
+        metrics.update(gains=gains, seed=seed, noise=noise, delay_samples=delay_n, ts_s=ts,
+                       plant_dt_s=ts / loop.n_sub)
+        out[name] = ScenarioResult(sc, controllers, gains, traj, metrics)
+    return out

@@ -1,0 +1,176 @@
+"""Closed-loop simulation (issue 5): wiring, scenarios, determinism, limits.
+
+The slow tests share two compiled shapes (batch 4 × 15 s for scenario 1, batch 2 × 60 s for
+scenario 2) and one controller design (cached on disk by `design_composite`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tandemarm import load_params
+from tandemarm.sim.closed_loop import (
+    Block,
+    Loop,
+    WiringError,
+    composite_block_params,
+    composite_loop,
+    joint_torque_limits,
+    sensor_noise,
+    sensor_sigma,
+)
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_params()
+
+
+@pytest.fixture(scope="module")
+def design(params):
+    from tandemarm.control.composite import design_composite
+
+    return design_composite(params, "ours")
+
+
+# ------------------------------------------------------------------------------ wiring
+
+
+def _blk(name, ins, outs):
+    return Block(name, tuple(ins), tuple(outs), lambda p, b: (),
+                 lambda p, b, s, sig: (s, {o: jnp.zeros(1) for o in outs}))
+
+
+def test_wiring_errors_name_the_signal():
+    exo = ("wind", "payload")
+    with pytest.raises(WiringError, match="'ghost'"):
+        Loop([_blk("a", ["ghost"], ["omega", "delta", "tau"])], exo, ts=0.01)
+    with pytest.raises(WiringError, match="already produced"):
+        Loop([_blk("a", ["x"], ["omega", "delta", "tau"]), _blk("b", ["x"], ["omega"])], exo,
+             ts=0.01)
+    with pytest.raises(WiringError, match="plant needs"):
+        Loop([_blk("a", ["x"], ["omega", "delta"])], exo, ts=0.01)
+    with pytest.raises(WiringError, match="unique"):
+        Loop([_blk("a", ["x"], ["omega"]), _blk("a", ["x"], ["delta", "tau"])], exo, ts=0.01)
+    with pytest.raises(WiringError, match="ts"):
+        Loop([_blk("a", ["x"], ["omega", "delta", "tau"])], exo, ts=0.0)
+
+
+def test_run_rejects_missing_exogenous(params, design):
+    loop = composite_loop(design.ts)
+    with pytest.raises(WiringError, match="missing"):
+        loop.run(params, composite_block_params(design, adaptive=False), design.x_trim,
+                 {"p_ref": np.zeros((3, 4))})
+
+
+def test_torque_speed_envelope(params):
+    """DC-motor line: full torque at rest, none at the no-load speed, braking capped."""
+    ts, w0 = params.joint.torque_max, params.joint.speed_max
+    lo, hi = joint_torque_limits(params, jnp.array([0.0, 0.5 * w0, -w0]))
+    np.testing.assert_allclose(hi, [ts, 0.5 * ts, ts])
+    np.testing.assert_allclose(lo, [-ts, -ts, 0.0], atol=1e-15)
+
+
+def test_sensor_noise_statistics_and_seed(params):
+    a = sensor_noise(params, 20000, 3)
+    np.testing.assert_array_equal(a, sensor_noise(params, 20000, 3))
+    sig = sensor_sigma(params)
+    ratio = a.std(axis=0) / sig
+    # standard error of a sample std over 20000 draws is 0.5 %: 5 sigma band
+    assert np.all(np.abs(ratio - 1) < 0.025), ratio
+    gyro = float(params.sensor.gyro_noise_density) * np.sqrt(float(params.sensor.bandwidth))
+    np.testing.assert_allclose(sig[9:12], gyro)
+
+
+# ------------------------------------------------------------------------- scenarios
+
+
+@pytest.mark.slow
+def test_scenario1_bc_settles_without_steady_state_error(params, design):
+    from tandemarm.sim.scenarios import run_scenarios
+
+    m = run_scenarios(["1"], params, controllers=("bc",), design=design)["1"].metrics
+    for label, runs in m["runs"].items():
+        st = runs["bc"]["step"]
+        tol = 0.05 if st["axis"] == "psi" else 1e-3  # deg or m, after 14 s
+        assert abs(st["steady_state_error"]) < tol, (label, st)
+        assert st["settling_time_2pct_s"] < 10.0, (label, st)
+        assert not runs["bc"]["limits"]["lost_control"]
+
+
+@pytest.fixture(scope="module")
+def scenario2(params, design):
+    from tandemarm.sim.scenarios import run_scenarios
+
+    return {s: run_scenarios(["2"], params, design=design, seed=s)["2"] for s in (1, 2, 3)}
+
+
+@pytest.mark.slow
+def test_scenario2_ac_reduces_lateral_error(scenario2):
+    """The paper's central claim (Table 3), computed for both controllers over 3 seeds."""
+    for seed, r in scenario2.items():
+        t3 = r.metrics["table3"]["ours"]
+        assert t3["ac"]["y"] < t3["bc"]["y"], (seed, t3)
+
+
+@pytest.mark.slow
+def test_same_seed_is_bit_identical(params, design, scenario2):
+    from tandemarm.sim.scenarios import run_scenarios
+
+    again = run_scenarios(["2"], params, design=design, seed=1)["2"]
+    for key, tr in scenario2[1].traj.items():
+        for name in ("x", "u_b", "tau", "f_hat"):
+            np.testing.assert_array_equal(tr[name], again.traj[key][name])
+
+
+@pytest.mark.slow
+def test_arm_tracks_its_reference_in_flight(scenario2):
+    """Computed-torque PID with the measured platform motion: joint error in flight."""
+    for r in scenario2.values():
+        for (_, c), tr in r.traj.items():
+            err = np.abs(tr["x"][:-1, 12:15] - tr["q_ref"][:, 0:3])
+            assert err.max() < 0.02, (c, err.max(axis=0))  # rad, while the base moves
+
+
+@pytest.mark.slow
+def test_massless_arm_leaves_the_vehicle_alone(params, design):
+    """No-arm limit: with (nearly) massless links, moving the joints does not move the
+    vehicle: its states match a run with the joints held, to the mass ratio."""
+    from tandemarm.sim.scenarios import build_scenario, random_joint_motion
+
+    eps = 1e-7
+    p0 = params.replace(**{"arm.link_mass": [eps] * 3,
+                           "arm.link_inertia": (np.asarray(params.arm.link_inertia)
+                                                * eps).tolist()})
+    sc = build_scenario("2", p0, ts=design.ts, seed=4)
+    run = sc.runs[0]
+    n = 1500
+    moving = random_joint_motion(p0, n, design.ts, seed=4)
+    held = np.zeros_like(moving)
+    held[:, :3] = np.asarray(p0.arm.q0)
+    loop = composite_loop(design.ts)
+    bp = composite_block_params(design, adaptive=False)
+    out = []
+    for q in (moving, held):
+        exo = {"p_ref": run.p_ref[:n], "q_ref": q, "payload": np.zeros(n),
+               "payload_est": np.zeros(n), "wind": np.zeros((n, 3)),
+               "noise": np.zeros((n, 18))}
+        out.append(loop.run(p0, bp, design.x_trim, exo))
+    assert np.abs(out[0].x[:, 12:15] - out[1].x[:, 12:15]).max() > 0.5  # the arm did move
+    dev = np.abs(out[0].x[:, :12] - out[1].x[:, :12]).max()
+    assert dev < 1e-4, dev
+
+
+def test_composite_design_round_trip(design):
+    from tandemarm.control.composite import CompositeDesign
+
+    back = CompositeDesign.from_json(design.to_json())
+    np.testing.assert_array_equal(back.Kb, design.Kb)
+    np.testing.assert_array_equal(back.x_trim, design.x_trim)
+    lp = back.l1_params()
+    np.testing.assert_allclose(np.asarray(lp.E), np.asarray(design.l1["E"]))
+    assert dataclasses.is_dataclass(lp)
