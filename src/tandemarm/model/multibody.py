@@ -115,10 +115,9 @@ def link_inertias(arm: ArmParams, payload: Array | float = 0.0) -> LinkInertia:
 # ----------------------------------------------------------------------------------------
 # The hot path: RNEA on tuples of scalars (3-vectors as (x, y, z), 3×3 matrices as rows).
 # Elementwise scalar code keeps every quantity a plain array over the batch (structure of
-# arrays under ``vmap``), and optimisation barriers after each link stop XLA from
-# duplicating the shared subexpressions into every consumer. Measured on the 2-core CI
-# machine for M and h: 6.0 µs single / 1.9 µs batched per evaluation, against 9.3 / 5.5 µs
-# for the same algorithm on (3,) arrays and 3×3 ``dot``s.
+# arrays under ``vmap``). The optimisation barriers mark the stages; XLA:CPU removes them
+# before fusion, so what keeps it from recomputing shared expressions in many kernels is the
+# assembly of results (:func:`_stack`) and the materialisation by :func:`_fence`.
 
 _barrier = jax.lax.optimization_barrier
 
@@ -186,10 +185,11 @@ def _kinematics_t(arm: ArmParams, q):
     return R, o
 
 
-def _rnea_t(params: Params, q, v, w, qd, vd, wd, qdd, g_b, payload):
+def _rnea_t(params: Params, q, v, w, qd, vd, wd, qdd, g_b, payload, kin=None):
     """RNEA, eqs (1)–(3), on tuples; the accelerations may carry a trailing axis of
-    directions (one RNEA pass gives h and columns of M)."""
-    R, o = _kinematics_t(params.arm, q)
+    directions (one RNEA pass gives h and columns of M). ``kin``: the link frames of
+    :func:`_kinematics_t` if already computed."""
+    R, o = _kinematics_t(params.arm, q) if kin is None else kin
     li = link_inertias(params.arm, payload)
     # outward pass, eq. (1): base, then links (vectors in Σb, inertial derivatives)
     a0 = _sub(_add(vd, _cross(w, v)), g_b)  # CG acceleration, gravity as a uniform −g
@@ -267,9 +267,164 @@ def rnea(params: Params, q: Array, nu: Array, nudot: Array, g_b: Array,
 _DIRS9 = np.concatenate([np.zeros((9, 1)), np.eye(9)], axis=1)
 
 
+def _quad(a, I, b):
+    """aᵀ I b for a 3×3 I given by rows."""
+    return _dot(a, _mvt(I, b))
+
+
+class _MassBlocks(NamedTuple):
+    """M(q) by blocks (tuples of scalars): for ν = [v_b, ω_b, q̇]
+
+    M = [[m_t E, −[c]×, B_v], [[c]×, J, B_ω], [B_vᵀ, B_ωᵀ, D]]
+
+    with m_t the total mass, c = Σ m_k p_k its first moment about the vehicle CG, J the
+    total inertia about the vehicle CG; B_v[j], B_ω[j] the columns of joint j.
+    """
+
+    mt: object
+    c: tuple
+    J: tuple
+    Bv: tuple
+    Bw: tuple
+    D: tuple
+
+
+def _crba_t(params: Params, R, o, li: LinkInertia) -> _MassBlocks:
+    """Mass matrix by composite bodies, M = Σ_k J_kᵀ diag(m_k E, I_k) J_k (eqs 1–3).
+
+    Eqs (1)–(3) are linear in ν̇; their ν̇-coefficient is the kinetic-energy metric of the
+    bodies' Jacobians. For link i (COM p_i, inertia I_i in Σb) the joint columns are
+    J_v,ij = z_{j−1} × (p_i − o_{j−1}), J_ω,ij = z_{j−1} (j ≤ i), and the base columns
+    J_v = [E, −[p_i]×], J_ω = [0, E]; the vehicle adds m_b E and I_b.
+    """
+    veh = params.vehicle
+    Ib = _t33(jnp.asarray(veh.inertia, dtype=float))
+    z = [(R[i][0][2], R[i][1][2], R[i][2][2]) for i in range(3)]
+    p, Iw = [], []
+    for i in range(3):
+        Ri = R[i + 1]
+        p.append(_add(o[i + 1], _mvt(Ri, _t3(li.c[i]))))
+        RI = _mmt(Ri, _t33(li.I[i]))  # R I Rᵀ by rows
+        Iw.append(tuple(tuple(_dot(RI[a], Ri[b]) for b in range(3)) for a in range(3)))
+    p, Iw = _barrier((tuple(p), tuple(Iw)))
+    # joint columns of each link's Jacobian: Jv[i][j], j ≤ i
+    Jv = _barrier(tuple(tuple(_cross(z[j], _sub(p[i], o[j])) for j in range(i + 1))
+                        for i in range(3)))
+    m = [li.m[i] for i in range(3)]
+    mt = veh.mass + m[0] + m[1] + m[2]
+    c = _add(_add(_scl(m[0], p[0]), _scl(m[1], p[1])), _scl(m[2], p[2]))
+    # J = I_b + Σ (I_i + m_i ((p·p) E − p pᵀ))
+    J = [[Ib[a][b] for b in range(3)] for a in range(3)]
+    for i in range(3):
+        pp = _dot(p[i], p[i])
+        for a in range(3):
+            for b in range(3):
+                J[a][b] = J[a][b] + Iw[i][a][b] + m[i] * ((pp if a == b else 0.0)
+                                                           - p[i][a] * p[i][b])
+    # base-joint columns: linear and angular momentum (about the vehicle CG) of the links
+    # i ≥ j for a unit q̇_j
+    Bv, Bw = [], []
+    for j in range(3):
+        lin = _scl(m[j], Jv[j][j])
+        ang = _add(_scl(m[j], _cross(p[j], Jv[j][j])), _mvt(Iw[j], z[j]))
+        for i in range(j + 1, 3):
+            lin = _add(lin, _scl(m[i], Jv[i][j]))
+            ang = _add(ang, _add(_scl(m[i], _cross(p[i], Jv[i][j])), _mvt(Iw[i], z[j])))
+        Bv.append(lin)
+        Bw.append(ang)
+    D = [[None] * 3 for _ in range(3)]
+    for j in range(3):
+        for k in range(j, 3):
+            acc = sum(m[i] * _dot(Jv[i][j], Jv[i][k]) + _quad(z[j], Iw[i], z[k])
+                      for i in range(k, 3))
+            D[j][k] = D[k][j] = acc
+    return _barrier(_MassBlocks(mt, c, tuple(tuple(r) for r in J), tuple(Bv), tuple(Bw),
+                                tuple(tuple(r) for r in D)))
+
+
+def _mass_rows(Mb: _MassBlocks):
+    """The 9 rows of M from its blocks."""
+    zero = 0.0 * Mb.mt
+    c = Mb.c
+    cx = ((zero, -c[2], c[1]), (c[2], zero, -c[0]), (-c[1], c[0], zero))  # [c]×
+    rows = []
+    for a in range(3):
+        rows.append([Mb.mt if b == a else zero for b in range(3)]
+                    + [-cx[a][b] for b in range(3)] + [Mb.Bv[j][a] for j in range(3)])
+    for a in range(3):
+        rows.append(list(cx[a]) + list(Mb.J[a]) + [Mb.Bw[j][a] for j in range(3)])
+    for j in range(3):
+        rows.append(list(Mb.Bv[j]) + list(Mb.Bw[j]) + list(Mb.D[j]))
+    return rows
+
+
+def _inv3(A):
+    """Inverse of a 3×3 matrix (rows) by its adjugate."""
+    (a, b, c), (d, e, f), (g, h, i) = A
+    co = ((e * i - f * h, c * h - b * i, b * f - c * e),
+          (f * g - d * i, a * i - c * g, c * d - a * f),
+          (d * h - e * g, b * g - a * h, a * e - b * d))
+    inv_det = 1.0 / (a * co[0][0] + b * co[1][0] + c * co[2][0])
+    return tuple(tuple(x * inv_det for x in r) for r in co)
+
+
+def _base_solve(Mb: _MassBlocks, Icom_inv, r1, r2):
+    """[x1; x2] = A⁻¹ [r1; r2] for the base block A = [[m_t E, −[c]×], [[c]×, J]].
+
+    Eliminating x1 = (r1 + c × x2)/m_t leaves I_com x2 = r2 − c × r1/m_t with
+    I_com = J + [c]×[c]×/m_t the total inertia about the system COM.
+    """
+    x2 = _mvt(Icom_inv, _sub(r2, _scl(1.0 / Mb.mt, _cross(Mb.c, r1))))
+    x1 = _scl(1.0 / Mb.mt, _add(r1, _cross(Mb.c, x2)))
+    return x1, x2
+
+
+def _icom_inv(Mb: _MassBlocks):
+    """(J + [c]×[c]×/m_t)⁻¹, [c]×[c]× = c cᵀ − (c·c) E."""
+    c, J = Mb.c, Mb.J
+    cc = _dot(c, c)
+    Ic = tuple(tuple(J[a][b] + (c[a] * c[b] - (cc if a == b else 0.0)) / Mb.mt
+                     for b in range(3)) for a in range(3))
+    return _inv3(Ic)
+
+
+def _stack(xs) -> Array:
+    """Scalars → vector as Σ_k x_k e_k, not ``jnp.stack``: XLA:CPU does not fuse a concatenate
+    of 8 or more operands, and then computes every operand's whole expression in a kernel of
+    its own; the sum keeps the assembly in the consumers' fusion (measured 7× faster)."""
+    n = len(xs)
+    E = np.eye(n)
+    return sum(jnp.asarray(x, dtype=float) * E[k] for k, x in enumerate(xs))
+
+
+def _mass_bias_t(params: Params, q: Array, nu: Array, g_b: Array, payload: Array | float,
+                 qdd=(0.0, 0.0, 0.0)):
+    """(mass blocks, RNEA with ν̇ = (0, 0, q̈)) on tuples; q̈ = 0 gives h."""
+    qt = _t3(q)
+    R, o = _kinematics_t(params.arm, qt)
+    li = link_inertias(params.arm, payload)
+    Mb = _crba_t(params, R, o, li)
+    z3 = (0.0, 0.0, 0.0)
+    h = _rnea_t(params, qt, _t3(nu), _t3(nu[3:6]), _t3(nu[6:9]), z3, z3, qdd, _t3(g_b),
+                payload, kin=(R, o))
+    return Mb, h
+
+
 def mass_and_bias(params: Params, q: Array, nu: Array, g_b: Array,
                   payload: Array | float = 0.0) -> tuple[Array, Array]:
-    """(M, h) from one RNEA pass over ν̇ ∈ {0, e_1, …, e_9}: M e_j = rnea(e_j) − rnea(0)."""
+    """(M, h): M(q) by composite bodies (:func:`_crba_t`), h by one RNEA pass with ν̇ = 0."""
+    Mb, h = _mass_bias_t(params, q, nu, g_b, payload)
+    E = np.eye(9)
+    M = sum(_stack(r)[None, :] * E[:, k:k + 1] for k, r in enumerate(_mass_rows(Mb)))
+    return M, _stack(h)
+
+
+def _mass_and_bias_rnea(params: Params, q: Array, nu: Array, g_b: Array,
+                        payload: Array | float = 0.0) -> tuple[Array, Array]:
+    """(M, h) from one RNEA pass over ν̇ ∈ {0, e_1, …, e_9}: M e_j = rnea(e_j) − rnea(0).
+
+    The general (slower) path; kept as the reference for :func:`mass_and_bias`.
+    """
     out = _rnea_dirs(params, q, nu, jnp.asarray(_DIRS9), g_b, payload)
     h = out[:, 0]
     return out[:, 1:] - h[:, None], h
@@ -303,11 +458,24 @@ def solve_spd(M: Array, b: Array) -> Array:
     return A[:, n]
 
 
+def _fence(a: Array) -> Array:
+    """a + 0·a: the same values (a non-finite entry stays non-finite), but an op with two
+    array operands, which XLA:CPU materialises instead of copying the scalar expressions
+    behind ``a`` into every kernel that reads it (``optimization_barrier`` does not: it is
+    removed before fusion)."""
+    return a + 0.0 * a
+
+
 def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
                      payload: Array | float = 0.0) -> Array:
-    """ν̇ for applied generalised forces Q = [F_b, M_b, τ] (torque-driven joints)."""
+    """ν̇ for applied generalised forces Q = [F_b, M_b, τ] (torque-driven joints).
+
+    M by composite bodies and h by one RNEA pass (:func:`mass_and_bias`), then M ν̇ = Q − h
+    by :func:`solve_spd` on the materialised [M | Q − h].
+    """
     M, h = mass_and_bias(params, q, nu, g_b, payload)
-    return solve_spd(M, Q - h)
+    A = _fence(jnp.concatenate([M, (Q - h)[:, None]], axis=1))
+    return solve_spd(A[:, :9], A[:, 9])
 
 
 def forward_dynamics_prescribed(params: Params, q: Array, nu: Array, qdd: Array, W_b: Array,
@@ -324,15 +492,15 @@ def forward_dynamics_prescribed(params: Params, q: Array, nu: Array, qdd: Array,
     (nudot (9,), tau (3,)): the accelerations (with q̈ = ``qdd``) and the joint torques the
     servos must deliver [N m].
     """
-    # one RNEA pass over ν̇ ∈ {(0, q̈), (e_1, q̈), …, (e_6, q̈)}: h and columns of M_{·b}
-    acc = jnp.concatenate([jnp.asarray(_DIRS9[:6, :7]), jnp.broadcast_to(qdd[:, None], (3, 7))])
-    out = _rnea_dirs(params, q, nu, acc, g_b, payload)
-    r0 = out[:, 0]
-    Mcols = out[:, 1:] - r0[:, None]  # (9, 6)
-    a6 = solve_spd(Mcols[:6], W_b - r0[:6])
-    nudot = jnp.concatenate([a6, qdd])
-    tau = r0[6:] + jnp.sum(Mcols[6:] * a6[None, :], axis=1)
-    return nudot, tau
+    # r0 = RNEA(ν̇ = (0, 0, q̈)); then A a = W_b − r0_b with the base block A of M, and
+    # τ = r0_q + [B_vᵀ B_ωᵀ] a
+    Mb, r0 = _mass_bias_t(params, q, nu, g_b, payload, qdd=_t3(qdd))
+    Ici = _barrier(_icom_inv(Mb))
+    a1, a2 = _base_solve(Mb, Ici, tuple(W_b[k] - r0[k] for k in range(3)),
+                         tuple(W_b[3 + k] - r0[3 + k] for k in range(3)))
+    a1, a2 = _barrier((a1, a2))
+    tau = [r0[6 + j] + _dot(Mb.Bv[j], a1) + _dot(Mb.Bw[j], a2) for j in range(3)]
+    return jnp.concatenate([_stack((*a1, *a2)), qdd]), _stack(tau)
 
 
 def _link_velocities(params: Params, q: Array, nu: Array, payload: Array | float):

@@ -1,0 +1,106 @@
+"""The fast multibody paths (composite-body mass matrix, one-pass bias, prescribed-joint solve)
+against the general RNEA-over-directions path they replaced (``multibody._mass_and_bias_rnea``),
+to round-off, over random postures, velocities, gravity directions and payloads; under
+``jit``, ``vmap`` and ``jacfwd``."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tandemarm
+from tandemarm.model import multibody as mb
+
+P = tandemarm.load_params()
+
+
+def _reference_fd(params, q, nu, Q, g_b, payload):
+    M, h = mb._mass_and_bias_rnea(params, q, nu, g_b, payload)
+    return jnp.linalg.solve(M, Q - h)
+
+
+def _reference_prescribed(params, q, nu, qdd, W_b, g_b, payload):
+    M, h = mb._mass_and_bias_rnea(params, q, nu, g_b, payload)
+    r0 = h + M[:, 6:] @ qdd
+    a6 = jnp.linalg.solve(M[:6, :6], W_b - r0[:6])
+    return jnp.concatenate([a6, qdd]), r0[6:] + M[6:, :6] @ a6
+
+
+def _cases(n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        yield dict(q=jnp.asarray(rng.uniform(-2.5, 2.5, 3)), nu=jnp.asarray(rng.normal(size=9)),
+                   g_b=jnp.asarray(rng.normal(size=3) * 5.0),
+                   payload=jnp.asarray(rng.uniform(0.0, 0.5)),
+                   Q=jnp.asarray(rng.normal(size=9) * 10.0), qdd=jnp.asarray(rng.normal(size=3)),
+                   W_b=jnp.asarray(rng.normal(size=6) * 10.0))
+
+
+def _rel(a, b) -> float:
+    return float(jnp.max(jnp.abs(a - b)) / jnp.max(jnp.abs(b)))
+
+
+_mh = jax.jit(mb.mass_and_bias)
+_mh_ref = jax.jit(mb._mass_and_bias_rnea)
+_fd = jax.jit(mb.forward_dynamics)
+_fd_ref = jax.jit(_reference_fd)
+_fdp = jax.jit(mb.forward_dynamics_prescribed)
+_fdp_ref = jax.jit(_reference_prescribed)
+
+
+def test_mass_and_bias_equals_rnea_directions():
+    for c in _cases(20):
+        M, h = _mh(P, c["q"], c["nu"], c["g_b"], c["payload"])
+        M0, h0 = _mh_ref(P, c["q"], c["nu"], c["g_b"], c["payload"])
+        assert _rel(M, M0) < 1e-13
+        assert _rel(h, h0) < 1e-13
+        np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-15 * float(jnp.max(jnp.abs(M))))
+
+
+def test_forward_dynamics_equals_general_path():
+    for c in _cases(20, seed=1):
+        args = (c["q"], c["nu"], c["Q"], c["g_b"], c["payload"])
+        assert _rel(_fd(P, *args), _fd_ref(P, *args)) < 1e-12
+
+
+def test_prescribed_equals_general_path():
+    for c in _cases(20, seed=2):
+        args = (c["q"], c["nu"], c["qdd"], c["W_b"], c["g_b"], c["payload"])
+        a, tau = _fdp(P, *args)
+        a0, tau0 = _fdp_ref(P, *args)
+        assert _rel(a, a0) < 1e-12
+        assert _rel(tau, tau0) < 1e-12
+        np.testing.assert_array_equal(a[6:], c["qdd"])
+
+
+@pytest.mark.parametrize("which", ["torque", "prescribed"])
+def test_fast_paths_vmap_and_jacfwd(which):
+    cs = list(_cases(4, seed=3))
+    q = jnp.stack([c["q"] for c in cs])
+    nu = jnp.stack([c["nu"] for c in cs])
+    g = jnp.stack([c["g_b"] for c in cs])
+    if which == "torque":
+        u = jnp.stack([c["Q"] for c in cs])
+
+        def f(q, nu, u, g):
+            return mb.forward_dynamics(P, q, nu, u, g, 0.1)
+
+        def f0(q, nu, u, g):
+            return _reference_fd(P, q, nu, u, g, 0.1)
+    else:
+        u = jnp.stack([c["qdd"] for c in cs])
+
+        def f(q, nu, u, g):
+            return mb.forward_dynamics_prescribed(P, q, nu, u, jnp.ones(6), g, 0.1)[0]
+
+        def f0(q, nu, u, g):
+            return _reference_prescribed(P, q, nu, u, jnp.ones(6), g, 0.1)[0]
+    out = jax.jit(jax.vmap(f))(q, nu, u, g)
+    out0 = jax.vmap(f0)(q, nu, u, g)
+    assert _rel(out, out0) < 1e-12
+    J = jax.jit(jax.jacfwd(f, argnums=(0, 1)))(q[0], nu[0], u[0], g[0])
+    J0 = jax.jacfwd(f0, argnums=(0, 1))(q[0], nu[0], u[0], g[0])
+    for a, b in zip(J, J0, strict=True):
+        assert _rel(a, b) < 1e-10
