@@ -28,7 +28,10 @@ its derivatives) and C(s)H1⁻¹ improper (audit, L1 findings). On the nonlinear
 loop loses control in scenario 2 (attitude beyond 90° within seconds, actuators saturated
 85 % of the time), whatever Γ (100 or 1000). One extra pole at the filter's ω_n
 (``l1_extra_order = 1``, relative degree 3) makes C(s)F1(s) strictly proper and the loop
-stable; it is the default, and ``l1_extra_order = 0`` gives the paper's filter.
+stable; it is the default, and ``l1_extra_order = 0`` gives the paper's filter. The pole sits
+at 4 ω_n = 20 rad/s (``l1_extra_pole``): at ω_n the extra lag in the reference path
+C(s)K_g r_b, inside the outer PD loop that was tuned without it, gave 32–42 % overshoot in the
+scenario-1 steps; at 20 rad/s 21–28 % (docs/simulation.md).
 
 The design takes ~15 s (10 H∞ starts); :func:`design_composite` caches it on disk (a JSON
 file keyed by a hash of the parameter set and the options) under
@@ -51,6 +54,7 @@ __all__ = ["GAINS", "CompositeDesign", "design_cache_dir", "design_composite"]
 GAINS = ("ours", "paper")
 L1_GAMMA = 1000.0  # adaptive gain Γ, eq. (56)
 L1_EXTRA_ORDER = 1  # extra pole of C(s) beyond eq. (56)'s second-order filter (module docstring)
+L1_EXTRA_POLE = 20.0  # rad/s, where that pole sits: 4 ω_n, less lag than at ω_n (docstring)
 _VERSION = 2  # bump when the design procedure changes (invalidates the cache)
 
 
@@ -132,8 +136,9 @@ def _key(params, gains: str, ts: float, n_starts: int, seed: int, extra: dict) -
 
 def design_composite(params=None, gains: str = "ours", *, ts: float | None = None,
                      n_starts: int = 10, seed: int = 0, l1_gamma: float = L1_GAMMA,
-                     l1_extra_order: int = L1_EXTRA_ORDER, cache: bool = True,
-                     progress=None) -> CompositeDesign:
+                     l1_extra_order: int = L1_EXTRA_ORDER,
+                     l1_extra_pole: float = L1_EXTRA_POLE, cache: bool = True,
+                     progress=None, hinf=None, outer=None) -> CompositeDesign:
     """Design (or load from the cache) the composite controller (module docstring).
 
     Parameters
@@ -151,10 +156,15 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
     l1_extra_order : int
         Extra first-order poles of the L1 filter C(s) beyond the paper's second order
         (:func:`tandemarm.control.l1.lowpass_filter`); 0 is eq. (56)'s filter.
+    l1_extra_pole : float
+        Location [rad/s] of the extra poles.
     cache : bool
         Read and write the on-disk cache.
     progress : callable(str), optional
         Receives one line per design stage.
+    hinf, outer : HinfResult, OuterLoop, optional
+        An H∞ synthesis and PD tuning already run with these ``n_starts, seed`` on our
+        Jacobian (``tandemarm design --model ours`` passes them; the result is cached).
 
     Returns
     -------
@@ -174,7 +184,8 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
     if not 0 < ts <= 0.1:
         raise ValueError(f"ts = {ts} s: allowed (0, 0.1]")
     say = progress or (lambda s: None)
-    extra = {"l1_gamma": float(l1_gamma), "l1_extra_order": int(l1_extra_order)}
+    extra = {"l1_gamma": float(l1_gamma), "l1_extra_order": int(l1_extra_order),
+             "l1_extra_pole": float(l1_extra_pole)}
     path = design_cache_dir() / f"{gains}-{_key(params, gains, ts, n_starts, seed, extra)}.json"
     if cache and path.exists():
         try:
@@ -186,14 +197,17 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
     info: dict[str, Any] = {}
     if gains == "ours":
         A, B = lin.A, lin.B
-        say(f"structured H-inf synthesis on our hover Jacobian ({n_starts} starts)")
-        res = synthesize(A, B, pub.C, n_starts=n_starts, seed=seed, outer_states=("psi",),
-                         Bf=paper_disturbance_matrix(), state_names=pub.STATE_NAMES)
+        if hinf is None:
+            say(f"structured H-inf synthesis on our hover Jacobian ({n_starts} starts)")
+            hinf = synthesize(A, B, pub.C, n_starts=n_starts, seed=seed, outer_states=("psi",),
+                              Bf=paper_disturbance_matrix(), state_names=pub.STATE_NAMES)
+        res = hinf
         Kb, Kf = res.Kb, res.Kf
         info.update(gamma=res.gamma, gamma_full_order=res.gamma_full,
                     constraints_met=res.constraints_met)
-        say("outer PD tuning (ITAE, overshoot and effort bounds)")
-        outer = tune_pd(A, B, pub.C, Kb, Kf)
+        if outer is None:
+            say("outer PD tuning (ITAE, overshoot and effort bounds)")
+            outer = tune_pd(A, B, pub.C, Kb, Kf)
         kp, kd, tau_d = outer.kp, outer.kd, outer.tau_d
         info["pd_step"] = {a: asdict(m) for a, m in outer.metrics.items()}
     else:
@@ -216,7 +230,8 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
     loop = l1.inner_loop(A_nom, B_nom, pub.C, Kb, Kf, drop_states=("psi",),
                          state_names=pub.STATE_NAMES)
     d = l1.design(loop, gamma=l1_gamma,
-                  lowpass=l1.lowpass_filter(4, extra_order=int(l1_extra_order)))
+                  lowpass=l1.lowpass_filter(4, extra_order=int(l1_extra_order),
+                                            extra_pole=float(l1_extra_pole)))
     bound = l1.arm_disturbance_bound(params)
     lp = l1.discretize(d, ts, theta_max=bound.theta_max)
     l1d = {k: np.asarray(getattr(lp, k)) for k in ("E", "Phi", "PhiB", "G", "theta_max", "eps",
@@ -224,6 +239,7 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
     l1d.update(keep=list(lp.keep), law=lp.law, posterior=lp.posterior, project=lp.project,
                A_ad=d.A, B_ad=d.B)  # the nominal continuous-time loop (29), for analysis
     info.update(l1_theta_max=bound.theta_max, l1_gamma=l1_gamma, l1_extra_order=l1_extra_order,
+                l1_extra_pole=l1_extra_pole,
                 inner_poles=np.linalg.eigvals(loop.A), trim_limits=list(lin.trim.limits))
     des = CompositeDesign(gains=gains, ts=ts, A=np.asarray(A), B=np.asarray(B),
                           C=np.asarray(pub.C), Kb=np.asarray(Kb), Kf=np.asarray(Kf),

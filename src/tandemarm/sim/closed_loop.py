@@ -76,6 +76,7 @@ from tandemarm.sim.integrate import PLANT_DT, SimulationDiverged, rk4_step
 
 __all__ = [
     "PLANT_INPUTS",
+    "U_REF_MAX",
     "Block",
     "Loop",
     "LoopResult",
@@ -485,8 +486,15 @@ def composite_loop(ts: float = 0.01, delay: int = 0, n_sub: int | None = None) -
     return Loop(blocks, COMPOSITE_EXOGENOUS, ts=ts, n_sub=n_sub)
 
 
+#: Bound on the inner loop's references [u, v, w in m/s, r in rad/s] (``l1`` block). The
+#: outer PD never asks for more than ~1 in the scenarios; the bound binds only when the L1
+#: loop does: without it the AC loses control in light Dryden gusts (scenario 3.3, at 4.8 s,
+#: its lateral reference reaching 4.4 m/s), with it the AC stays in the envelope.
+U_REF_MAX = (2.0, 2.0, 2.0, 2.0)
+
+
 def composite_block_params(design, *, adaptive: bool, arm=None,
-                           u_ref_max=np.inf) -> dict[str, Any]:
+                           u_ref_max=U_REF_MAX) -> dict[str, Any]:
     """Block parameters of :func:`composite_loop` from a
     :class:`~tandemarm.control.composite.CompositeDesign`.
 
@@ -499,7 +507,8 @@ def composite_block_params(design, *, adaptive: bool, arm=None,
         Arm controller; default :func:`tandemarm.control.arm.computed_torque` at the design's
         sample time.
     u_ref_max : float or (4,)
-        Bound on the inner loop's reference (``l1`` block); default none.
+        Bound on the inner loop's reference (``l1`` block), default :data:`U_REF_MAX`;
+        ``numpy.inf`` for none.
     """
     from tandemarm.control.arm import computed_torque
 

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -63,7 +64,7 @@ __all__ = [
 
 SCENARIOS = ("1", "2", "3.1", "3.2", "3.3")
 CONTROLLERS = ("bc", "ac")
-JOINT_CORNER_HZ = 0.3  # Hz, corner of the random joint motion (scenario 2)
+JOINT_CORNER_HZ = 0.2  # Hz, corner of the random joint motion (scenario 2; module docstring)
 JOINT_MARGIN_DEG = 5.0  # deg, kept from each joint limit (scenario 2)
 EE_POINTS = ((0.0, 0.10, 0.32), (0.0, 0.20, 0.28), (0.0, 0.20, 0.18), (0.0, 0.10, 0.20))  # m, Σb
 EE_MOVE_S = 1.5  # s, each straight move of scenario 3
@@ -354,8 +355,10 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
         "(the first call compiles the loop, ~30 s)")
     bp = jax.tree.map(lambda *a: jnp.stack(a), *bps)
     exo = {k: np.stack([e[k] for e in exos]) for k in exos[0]}
+    t0 = time.perf_counter()
     res = loop.run(params, bp, np.stack(x0s), exo, batched=True, check=False)
-    say("post-processing: end effector, disturbances, metrics")
+    say(f"simulated in {time.perf_counter() - t0:.1f} s (compilation included on a first "
+        "call); post-processing: end effector, disturbances, metrics")
     out: dict[str, ScenarioResult] = {}
     for name, sc in scen.items():
         traj = {}
