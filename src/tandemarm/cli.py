@@ -208,6 +208,11 @@ def _cmd_design(args: argparse.Namespace) -> int:
     print("tuning the outer PD loop on x, y, z, psi (ITAE, overshoot and effort bounds) ...",
           flush=True)
     outer = tune_pd(A, B, published.C, res.Kb, res.Kf)
+    if args.model == "ours":  # cache it as the composite design the scenarios fly
+        from tandemarm.control.composite import design_composite
+
+        design_composite(params, "ours", n_starts=args.starts, seed=args.seed, hinf=res,
+                         outer=outer)
     summary = {
         "outer_pd": {"axes": AXES, "kp": outer.kp, "kd": outer.kd, "tau_d_s": outer.tau_d,
                      "step": {a: vars(m) for a, m in outer.metrics.items()}},
@@ -245,6 +250,93 @@ def _cmd_design(args: argparse.Namespace) -> int:
                        f"inner loop at the plant input, {source} (cf. paper Fig. 14)")
     print(f"wrote {out} and {fig}")
     return 0
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from tandemarm.ident.pipeline import identify, write_summary
+    from tandemarm.ident.plots import MAIN_PAIRS, plot_frequency_responses, plot_time_validation
+    from tandemarm.params import load_params
+    from tandemarm.sim.integrate import SimulationDiverged
+
+    out = Path(args.out)
+    params = load_params(args.config)
+    t0 = time.perf_counter()
+    try:
+        res = identify(params, seed=args.seed, out=out,
+                       progress=lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}",
+                                                  flush=True))
+    except (SimulationDiverged, ValueError) as exc:
+        print(f"tandemarm identify: error: {exc}", file=sys.stderr)
+        return 2
+    fit = res.fit
+    print(f"\nidentified hover model ({fit.theta.size} parameters after stage 2; eq. 18 "
+          f"cost per pair, fit range in rad/s)")
+    print(f"  {'pair':<14}{'J':>9}{'J eq19 str.':>13}{'J Jacobian':>12}{'range':>16}")
+    for pr in fit.pairs:
+        j19 = res.fit_eq19.J_pairs.get(pr, float("nan")) if res.fit_eq19 else float("nan")
+        jj = res.reference_costs["jacobian"]["J_pairs"].get(pr, float("nan"))
+        w = fit.pair_omega[pr]
+        print(f"  {pr[0] + '/' + pr[1]:<14}{fit.J_pairs[pr]:>9.2f}{j19:>13.2f}{jj:>12.2f}"
+              f"{f'{w.min():.2f}-{w.max():.1f}':>16}")
+    j19 = res.fit_eq19.J_ave if res.fit_eq19 else float("nan")
+    print(f"  {'J_ave':<14}{fit.J_ave:>9.2f}{j19:>13.2f}"
+          f"{res.reference_costs['jacobian']['J_ave']:>12.2f}   (guideline: J_ave < 100, "
+          f"each pair < 200)")
+    cr = fit.cramer_rao_percent
+    worst = int(np.argmax(np.where(np.isfinite(cr), cr, -1.0)))
+    print(f"  worst CR bound {cr[worst]:.1f} % ({fit.param_names[worst]}); largest "
+          f"insensitivity {np.max(fit.insensitivity_percent):.1f} %")
+    tic = res.validation["tic"].get("identified")
+    if tic:
+        print(f"  TIC (eq. 20) {tic['standard']:.4f} standard, {tic['printed_eq20']:.4f} as "
+              f"printed (paper: 0.1596; < 0.25 is good)")
+    print(f"\n  {'parameter':<16}{'identified':>11}{'CR':>9}{'Jacobian':>10}{'secant':>9}"
+          f"{'eq. 19':>9}")
+    for e in res.comparison["entries"]:
+        print(f"  {e['name']:<16}{e['identified']:>11.4f}{e['cr']:>9.4f}{e['jacobian']:>10.4f}"
+              f"{e['secant']:>9.4f}{e['eq19']:>9.4f}")
+    figs = [plot_frequency_responses(res, out / "frf_velocities.png", MAIN_PAIRS[:3]),
+            plot_frequency_responses(res, out / "frf_rates.png", MAIN_PAIRS[3:]),
+            plot_time_validation(res, out / "time_validation.png")]
+    path = write_summary(res, out / "identify.json")
+    print(f"\nwrote {path}, {', '.join(str(f) for f in figs)} and the flight records under "
+          f"{out / 'records'}/ ({time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def _cmd_scenario(args: argparse.Namespace) -> int:
+    from tandemarm.params import load_params
+    from tandemarm.sim.scenarios import SCENARIOS, run_scenarios
+
+    names = list(SCENARIOS) if "all" in args.names else args.names
+    bad = [n for n in names if n not in SCENARIOS]
+    if bad:
+        raise SystemExit(f"tandemarm scenario: unknown scenario(s) {bad}; allowed "
+                         f"{', '.join(SCENARIOS)} or all")
+    controllers = ("bc", "ac") if args.controller == "both" else (args.controller,)
+    params = load_params(args.config)
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    results = run_scenarios(names, params, controllers=controllers, gains=args.gains,
+                            seed=args.seed, noise=args.noise, delay=args.delay, gust=args.gust,
+                            progress=lambda s: print(f"  {s}", flush=True))
+    print(f"simulated in {time.perf_counter() - t0:.1f} s; writing results", flush=True)
+    _write_scenarios(results, out)
+    return 0
+
+
+def _write_scenarios(results: dict, out: Path) -> None:
+    from tandemarm.sim.figures import write_figures
+    from tandemarm.sim.io import save_results
+    from tandemarm.sim.report import render_markdown
+
+    out.mkdir(parents=True, exist_ok=True)
+    figs = write_figures(results, out / "figures")
+    files = save_results(results, out)
+    md = render_markdown(results, figs)
+    (out / "scenarios.md").write_text(md)
+    print(md)
+    print(f"wrote {len(files)} data files, {len(figs)} figures and {out / 'scenarios.md'}")
 
 
 def _jsonable(x):
@@ -300,8 +392,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"== control design on the {model} model ==", flush=True)
         _cmd_design(argparse.Namespace(model=model, config=args.config, starts=10, seed=0,
                                        out=str(out / f"controller_{model}.json")))
-    print(f"done in {time.perf_counter() - t0:.1f} s; outputs under {out}/. The closed-loop "
-          "scenarios of the paper's section 4 join this job as they are built.")
+    print("== closed-loop scenarios 1, 2, 3.1-3.3 (section 4), BC and AC ==", flush=True)
+    from tandemarm.sim.scenarios import SCENARIOS, run_scenarios
+
+    results = run_scenarios(SCENARIOS, params, controllers=("bc", "ac"), gains="ours",
+                            seed=0, progress=lambda s: print(f"  {s}", flush=True))
+    _write_scenarios(results, out / "scenarios")
+    print(f"done in {time.perf_counter() - t0:.1f} s; outputs under {out}/")
     return 0
 
 
@@ -336,6 +433,30 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
     p.add_argument("--out", default="out", help="output directory (default: out/)")
     p.set_defaults(fn=_cmd_reproduce)
+    p = sub.add_parser("identify", help="closed-loop frequency-domain identification of the "
+                                        "hover model on simulated flight tests (eqs 18-20)")
+    p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
+    p.add_argument("--out", default="out/identify",
+                   help="output directory (default: out/identify)")
+    p.set_defaults(fn=_cmd_identify)
+    p = sub.add_parser("scenario", help="closed-loop simulation of the paper's section 4 "
+                                        "(scenarios 1, 2, 3.1-3.3)")
+    p.add_argument("names", nargs="+", metavar="NAME",
+                   help="scenario(s): 1, 2, 3.1, 3.2, 3.3 or all")
+    p.add_argument("--controller", choices=("bc", "ac", "both"), default="both",
+                   help="basic (H-inf + PD), adaptive (+ L1) or both (default)")
+    p.add_argument("--gains", choices=("ours", "paper"), default="ours",
+                   help="gains designed on our model (default) or the printed ones (eq. 28)")
+    p.add_argument("--seed", type=int, default=0, help="seed of random motions, gusts, noise")
+    p.add_argument("--noise", action="store_true", help="add sensor noise (params.sensor)")
+    p.add_argument("--delay", action="store_true",
+                   help="add the sensor latency params.sensor.delay")
+    p.add_argument("--gust", choices=("light", "moderate", "severe"), default="light",
+                   help="Dryden severity in scenario 3.3 (default light)")
+    p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
+    p.add_argument("--out", default="out/scenarios", help="output directory")
+    p.set_defaults(fn=_cmd_scenario)
     return ap
 
 
@@ -343,12 +464,14 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tandemarm`` command."""
     args = _parser().parse_args(argv)
     _enable_cache()
+    from tandemarm.control.arm import UnreachableError
     from tandemarm.params import ParameterError
+    from tandemarm.sim.integrate import SimulationDiverged
     from tandemarm.trim import TrimError
 
     try:
         return args.fn(args)
-    except (ParameterError, TrimError) as exc:
+    except (ParameterError, TrimError, UnreachableError, SimulationDiverged) as exc:
         print(f"tandemarm {args.cmd}: error: {exc}", file=sys.stderr)
         return 2
 
