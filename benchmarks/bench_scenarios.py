@@ -1,12 +1,14 @@
 """Benchmark of the closed-loop scenarios (section 4): compile time, wall time, real-time factor.
 
-For each scenario, BC and AC in one batch of 2 (as ``tandemarm scenario N --controller both``),
-then every scenario at once (as ``tandemarm reproduce``: 16 runs padded to 60 s). The design
-comes from the on-disk cache (``design_composite``); its time is reported separately.
-Compile time = first call minus the best later call. The real-time factor is simulated
-seconds per wall second, per run (batch × duration / wall) and per batch. Times after
-compilation are the best of ``--repeat``. Prints a table and writes
-``benchmarks/results/scenarios.json``; nothing is asserted.
+First the closed loop alone (``Loop.run``, no post-processing) on scenario 2 (60 s): BC and
+AC single, and both in one batch. Then end to end (``run_scenarios``: signals, simulation,
+gripper and disturbance post-processing, metrics): each scenario with BC and AC in one batch
+of 2 (as ``tandemarm scenario N --controller both``), then every scenario at once (as
+``tandemarm reproduce``: 16 runs padded to 60 s). The design comes from the on-disk cache
+(``design_composite``); its time is reported separately. Compile time = first call minus the
+best later call. The real-time factor is simulated seconds per wall second, per run (batch ×
+duration / wall) and per batch. Times after compilation are the best of ``--repeat``. Prints
+a table and writes ``benchmarks/results/scenarios.json``; nothing is asserted.
 
     python benchmarks/bench_scenarios.py [--repeat 2] [--threads 1]
 """
@@ -53,6 +55,38 @@ def main() -> None:
     t0 = time.perf_counter()
     design = design_composite(params, "ours")
     t_design = time.perf_counter() - t0
+    # the closed loop alone (no post-processing): scenario 2, 60 s, single run and BC+AC
+    import jax.numpy as jnp
+    import numpy as np
+
+    from tandemarm.sim.closed_loop import composite_block_params, composite_loop
+    from tandemarm.sim.scenarios import build_scenario
+
+    loop = composite_loop(design.ts)
+    run = build_scenario("2", params, ts=design.ts).runs[0]
+    n = run.p_ref.shape[0]
+    exo = {"p_ref": run.p_ref, "q_ref": run.q_ref, "payload": run.payload,
+           "payload_est": run.payload_est, "wind": run.wind, "noise": np.zeros((n, 18))}
+    loop_rows = []
+    for label, adaptive in (("BC", False), ("AC", True)):
+        bp = composite_block_params(design, adaptive=adaptive)
+        first, best = _time(lambda bp=bp: loop.run(params, bp, design.x_trim, exo),
+                            args.repeat)
+        loop_rows.append({"case": f"single {label}", "wall_s": best, "compile_s": first - best,
+                          "real_time_factor": DURATION["2"] / best,
+                          "us_per_sample": best / n * 1e6})
+    bps = [composite_block_params(design, adaptive=a) for a in (False, True)]
+    bpb = jax.tree.map(lambda *a: jnp.stack(a), *bps)
+    exob = {k: np.stack([v, v]) for k, v in exo.items()}
+    x0b = np.stack([design.x_trim] * 2)
+    first, best = _time(lambda: loop.run(params, bpb, x0b, exob, batched=True), args.repeat)
+    loop_rows.append({"case": "batch BC+AC", "wall_s": best, "compile_s": first - best,
+                      "real_time_factor": 2 * DURATION["2"] / best,
+                      "us_per_sample": best / n / 2 * 1e6})
+    for r in loop_rows:
+        print(f"closed loop alone, scenario 2 (60 s), {r['case']:<12}: wall {r['wall_s']:.3f} s "
+              f"(compile {r['compile_s']:.1f} s), {r['us_per_sample']:.1f} us per run-sample, "
+              f"real-time x{r['real_time_factor']:.0f} per run", flush=True)
     rows = []
     for name in SCENARIOS:
         first, best = _time(lambda n=name: run_scenarios([n], params, design=design),
@@ -73,7 +107,7 @@ def main() -> None:
           f"{first:.2f} s), {total_sim:g} simulated run-seconds -> x{total_sim / best:.1f}")
     out = {"machine": {"cores": os.cpu_count(), "platform": platform.platform(),
                        "jax": jax.__version__, "threads": args.threads},
-           "design_s": t_design, "scenarios": rows,
+           "design_s": t_design, "loop_only": loop_rows, "scenarios": rows,
            "all": {"runs": 16, "first_call_s": first, "wall_s": best,
                    "simulated_run_seconds": total_sim,
                    "real_time_factor_per_run": total_sim / best}}

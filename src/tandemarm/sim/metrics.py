@@ -65,6 +65,15 @@ def _derivatives(params: Params, x, omega, delta, tau, wind, payload):
     return xdot, F_arm, M_arm
 
 
+@jax.jit
+def _per_sample(params: Params, x, omega, delta, tau, wind, payload):
+    """Gripper position, ẋ and the arm's wrench at every sample (one compiled kernel)."""
+    ee = jax.vmap(lambda s: _ee_world(params, s))(x)
+    xdot, F, M = jax.vmap(lambda *a: _derivatives(params, *a))(x, omega, delta, tau, wind,
+                                                                payload)
+    return ee, xdot, F, M
+
+
 def _to_f(params: Params, F, M):
     m_v = float(params.vehicle.mass) + float(np.sum(params.arm.link_mass))
     alpha = np.linalg.solve(np.asarray(params.vehicle.inertia, float), np.asarray(M).T).T
@@ -77,10 +86,9 @@ def derived(params: Params, design, tr: dict[str, np.ndarray]) -> dict[str, np.n
     [u v w p q r φ θ], ``xdot`` (N, 18)."""
     n = tr["t"].shape[0]
     x = jnp.asarray(tr["x"][:n])
-    ee = jax.vmap(lambda s: _ee_world(params, s))(x)
-    xdot, F, M = jax.vmap(lambda *a: _derivatives(params, *a))(
-        x, jnp.asarray(tr["omega"]), jnp.asarray(tr["delta"]), jnp.asarray(tr["tau"]),
-        jnp.asarray(tr["wind"]), jnp.asarray(tr["payload"]))
+    ee, xdot, F, M = _per_sample(params, x, jnp.asarray(tr["omega"]), jnp.asarray(tr["delta"]),
+                                 jnp.asarray(tr["tau"]), jnp.asarray(tr["wind"]),
+                                 jnp.asarray(tr["payload"]))
     xt = jnp.asarray(design.x_trim)
     zero = jnp.zeros(3)
     _, F0, M0 = _derivatives(params, xt, *_trim_actuators(params, design), zero, 0.0)
