@@ -29,8 +29,8 @@ import numpy as np
 
 from tandemarm.params import Params
 
-__all__ = ["LOST_ATTITUDE_DEG", "LOST_DISTANCE_M", "derived", "lost_control", "rmse",
-           "scenario_metrics", "step_response"]
+__all__ = ["LOST_ATTITUDE_DEG", "LOST_DISTANCE_M", "derived", "lost_control",
+           "per_sample_batch", "rmse", "scenario_metrics", "step_response"]
 
 _L1_STATES = ("u", "v", "w", "p", "q", "r", "phi", "theta")
 
@@ -80,18 +80,34 @@ def _to_f(params: Params, F, M):
     return np.concatenate([np.asarray(F) / m_v, alpha, np.zeros((len(F), 2))], axis=1)
 
 
-def derived(params: Params, design, tr: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def per_sample_batch(params: Params, x, signals: dict[str, np.ndarray]):
+    """:func:`derived`'s per-sample kernels for a whole batch at once (one compilation):
+    ``x`` (B, N(+1), 18) and the signals (B, N, …) → ``(ee, xdot, F_arm, M_arm)``, (B, N, …)."""
+    b, n = signals["omega"].shape[:2]
+
+    def flat(a):
+        a = np.asarray(a)[:, :n]
+        return jnp.asarray(a.reshape(b * n, *a.shape[2:]))
+
+    out = _per_sample(params, flat(x), *(flat(signals[k]) for k in
+                                         ("omega", "delta", "tau", "wind", "payload")))
+    return tuple(np.asarray(o).reshape(b, n, *o.shape[1:]) for o in out)
+
+
+def derived(params: Params, design, tr: dict[str, np.ndarray], pre=None
+            ) -> dict[str, np.ndarray]:
     """Derived records of one run (module docstring): ``ee`` (N, 3) gripper in the earth
     frame [m], ``f_arm`` and ``f_lumped`` (N, 8) [m/s², rad/s², rad/s] on
-    [u v w p q r φ θ], ``xdot`` (N, 18)."""
+    [u v w p q r φ θ], ``xdot`` (N, 18). ``pre``: this run's slice of
+    :func:`per_sample_batch` (computed here if None)."""
     n = tr["t"].shape[0]
-    x = jnp.asarray(tr["x"][:n])
-    ee, xdot, F, M = _per_sample(params, x, jnp.asarray(tr["omega"]), jnp.asarray(tr["delta"]),
-                                 jnp.asarray(tr["tau"]), jnp.asarray(tr["wind"]),
-                                 jnp.asarray(tr["payload"]))
-    xt = jnp.asarray(design.x_trim)
-    zero = jnp.zeros(3)
-    _, F0, M0 = _derivatives(params, xt, *_trim_actuators(params, design), zero, 0.0)
+    if pre is None:
+        x = jnp.asarray(tr["x"][:n])
+        pre = _per_sample(params, x, jnp.asarray(tr["omega"]), jnp.asarray(tr["delta"]),
+                          jnp.asarray(tr["tau"]), jnp.asarray(tr["wind"]),
+                          jnp.asarray(tr["payload"]))
+    ee, xdot, F, M = (np.asarray(a)[:n] for a in pre)
+    F0, M0 = _trim_wrench(params, jnp.asarray(design.x_trim), jnp.asarray(design.ub_trim))
     f_arm = _to_f(params, np.asarray(F) - np.asarray(F0), np.asarray(M) - np.asarray(M0))
     out = {"ee": np.asarray(ee), "f_arm": f_arm, "xdot": np.asarray(xdot)}
     l1 = design.l1
@@ -106,17 +122,19 @@ def derived(params: Params, design, tr: dict[str, np.ndarray]) -> dict[str, np.n
     return out
 
 
-def _trim_actuators(params: Params, design):
+@jax.jit
+def _trim_wrench(params: Params, xt, ub):
+    """The arm's wrench on the vehicle at the hover trim (arm at rest, holding torques)."""
     from tandemarm.model import multibody as mb
     from tandemarm.model.plant import mixer
     from tandemarm.model.rotations import euler_to_rotation
 
-    om, de = mixer(params, jnp.asarray(design.ub_trim))
-    xt = jnp.asarray(design.x_trim)
+    om, de = mixer(params, ub)
     R = euler_to_rotation(xt[3], xt[4], xt[5])
     g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
     tau = mb.rnea(params, xt[12:15], jnp.zeros(9), jnp.zeros(9), g_b, 0.0)[6:9]
-    return om, de, tau
+    _, F0, M0 = _derivatives(params, xt, om, de, tau, jnp.zeros(3), 0.0)
+    return F0, M0
 
 
 LOST_ATTITUDE_DEG = 90.0  # deg, |φ| or |θ| beyond this: the vehicle has lost control

@@ -359,6 +359,7 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
     res = loop.run(params, bp, np.stack(x0s), exo, batched=True, check=False)
     say(f"simulated in {time.perf_counter() - t0:.1f} s (compilation included on a first "
         "call); post-processing: end effector, disturbances, metrics")
+    pre = met.per_sample_batch(params, res.x, res.signals)
     out: dict[str, ScenarioResult] = {}
     for name, sc in scen.items():
         traj = {}
@@ -370,7 +371,7 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
             run = next(r for r in sc.runs if r.label == label)
             if run.ee_ref is not None:
                 tr["ee_ref"] = run.ee_ref + np.asarray(design.x_trim[0:3])
-            tr.update(met.derived(params, design, tr))
+            tr.update(met.derived(params, design, tr, pre=tuple(a[j] for a in pre)))
             traj[(label, c)] = tr
         metrics = met.scenario_metrics(params, sc, traj, controllers)
         metrics.update(gains=gains, seed=seed, noise=noise, delay_samples=delay_n, ts_s=ts,
