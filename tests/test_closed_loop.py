@@ -194,3 +194,23 @@ def test_composite_design_round_trip(design):
     lp = back.l1_params()
     np.testing.assert_allclose(np.asarray(lp.E), np.asarray(design.l1["E"]))
     assert dataclasses.is_dataclass(lp)
+
+
+def test_sensor_delay_is_a_fifo_of_whole_samples(params):
+    """y_k = x_{k−d} + noise_{k−d}; before the FIFO fills, the first measurement repeats."""
+    from tandemarm.sim.closed_loop import sensor_block
+
+    blk = sensor_block(2)
+    st = blk.init(params, None)
+    outs = []
+    for k in range(5):
+        x = jnp.full(18, float(k))
+        st, out = blk.step(params, None, st, {"x": x, "noise": jnp.zeros(18)})
+        outs.append(float(out["y"][0]))
+    assert outs == [0.0, 0.0, 0.0, 1.0, 2.0]
+    st0 = sensor_block(0)
+    _, out = st0.step(params, None, st0.init(params, None),
+                      {"x": jnp.ones(18), "noise": jnp.full(18, 0.5)})
+    np.testing.assert_array_equal(out["y"], 1.5)
+    with pytest.raises(WiringError, match="delay"):
+        sensor_block(-1)
