@@ -15,12 +15,12 @@ every choice below is ours and stated):
 ``"2"`` — random joint motions, platform holding the origin
     60 s. Each joint follows ``q_i(t) = q0_i + w(t) (c_i + h_i tanh(s_i(t)) − q0_i)``: the
     seeded band-limited signal ``s_i`` is unit-variance white noise through a third-order
-    low-pass ``(1/(τ s + 1))³`` with corner ``f_c`` = :data:`JOINT_CORNER_HZ` (0.3 Hz; one-sided
+    low-pass ``(1/(τ s + 1))³`` with corner ``f_c`` = :data:`JOINT_CORNER_HZ` (0.2 Hz; one-sided
     PSD ∝ 1/(1 + (f/f_c)²)³, scaled to unit variance), ``c_i ± h_i`` is the joint range of
     Table 2 less a 5° margin, ``tanh`` keeps it inside, and ``w`` is a smooth 0→1 ramp over
     the first 3 s from the initial posture. q̇ and q̈ are exact derivatives of the sampled
-    filter (computed in closed form along the recursion). With 0.3 Hz the joints move up to
-    ≈ 1.5 rad/s (limit 4.8) and ≈ 5 rad/s².
+    filter (computed in closed form along the recursion). With seed 0 the joint rates reach
+    2.9 rad/s (the servo's no-load speed is 4.8 rad/s; at 0.3 Hz they reached 4.6).
 ``"3.1"``, ``"3.2"``, ``"3.3"`` — end-effector trajectory in the Y–Z plane
     25 s. From the initial posture (gripper 0.39 m below the CG) through :data:`EE_POINTS`
     (Σb, m) and back, with 3 s at each point: joint-space quintic moves of 1.5 s between the
@@ -343,7 +343,9 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
                     for k, v in base.items()}
             if base["q_ref"].shape[0] and pad:
                 base["q_ref"][n:, 3:] = 0.0  # hold the last joint reference at rest
-            nz = (sensor_noise(params, n_max, seed * 1000 + 17 * r_i + len(name))
+            # one noise stream per (seed, scenario, run): distinct for every run of a call
+            nz = (sensor_noise(params, n_max, (seed * len(SCENARIOS) + SCENARIOS.index(name))
+                               * 10 + r_i)
                   if noise else np.zeros((n_max, 18)))
             base["noise"] = nz
             for c in controllers:
