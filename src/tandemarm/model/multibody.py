@@ -96,8 +96,15 @@ def end_effector(arm: ArmParams, q: Array) -> Array:
     return arm_kinematics(arm, q).o[3]
 
 
-def link_inertias(arm: ArmParams, payload: Array | float = 0.0) -> LinkInertia:
-    """Link inertias with a point payload [kg] merged into link 3 at the Σ3 origin."""
+def link_inertias(arm: ArmParams, payload: Array | float | LinkInertia = 0.0) -> LinkInertia:
+    """Link inertias with a point payload [kg] merged into link 3 at the Σ3 origin.
+
+    A :class:`LinkInertia` passed as ``payload`` is returned as is: every function here that
+    takes a payload also takes the result of this one, precomputed (the closed loop merges
+    the payload once per controller sample instead of at every plant evaluation).
+    """
+    if isinstance(payload, LinkInertia):
+        return payload
     m = jnp.asarray(arm.link_mass, dtype=float)
     c = jnp.asarray(arm.link_com, dtype=float)
     I = jnp.asarray(arm.link_inertia, dtype=float)
@@ -444,17 +451,17 @@ def bias_forces(params: Params, q: Array, nu: Array, g_b: Array,
 def solve_spd(M: Array, b: Array) -> Array:
     """Solve M x = b for a small symmetric positive-definite M (Gauss–Jordan, no pivoting).
 
-    Unrolled over the n columns with whole-row updates: a few fused kernels per column,
-    faster inside ``jit``/``scan``/``vmap`` than LAPACK calls or scalar Cholesky on CPU.
-    Without pivoting it relies on M being positive definite (mass matrices are).
+    Unrolled over the n columns; each column is one rank-1 update of the whole [M | b],
+    A ← A − (A[:, k] − e_k) A[k, :] / A[k, k] (row k becomes the pivot row, the others lose
+    their column k), a single fused kernel on XLA:CPU, faster inside ``jit``/``scan``/``vmap``
+    than LAPACK calls or scalar Cholesky. Without pivoting it relies on M being positive
+    definite (mass matrices are).
     """
     n = M.shape[0]
     A = jnp.concatenate([M, b[:, None]], axis=1)
-    rows = jnp.arange(n)
+    e = np.eye(n)
     for k in range(n):
-        piv = A[k] / A[k, k]
-        col = jnp.where(rows == k, 0.0, A[:, k])
-        A = (A - col[:, None] * piv[None, :]).at[k].set(piv)
+        A = A - (A[:, k] - e[k])[:, None] * (A[k] / A[k, k])[None, :]
     return A[:, n]
 
 
@@ -467,13 +474,20 @@ def _fence(a: Array) -> Array:
 
 
 def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
-                     payload: Array | float = 0.0) -> Array:
+                     payload: Array | float = 0.0, joint_inertia_add: Array | None = None
+                     ) -> Array:
     """ν̇ for applied generalised forces Q = [F_b, M_b, τ] (torque-driven joints).
 
     M by composite bodies and h by one RNEA pass (:func:`mass_and_bias`), then M ν̇ = Q − h
     by :func:`solve_spd` on the materialised [M | Q − h].
+
+    ``joint_inertia_add`` (3,) [kg m²], optional, is added to the joint diagonal of M: the
+    implicit (backward-Euler) treatment of a joint damping b over a step h is
+    (M + h b) ν̇ = Q(q̇) − h (see :func:`tandemarm.sim.closed_loop.servo_torque`).
     """
     M, h = mass_and_bias(params, q, nu, g_b, payload)
+    if joint_inertia_add is not None:
+        M = M + jnp.diag(jnp.concatenate([jnp.zeros(6), jnp.asarray(joint_inertia_add)]))
     A = _fence(jnp.concatenate([M, (Q - h)[:, None]], axis=1))
     return solve_spd(A[:, :9], A[:, 9])
 

@@ -53,7 +53,11 @@ JOINT_MODES = ("torque", "prescribed")
 
 
 class Env(NamedTuple):
-    """Exogenous conditions: wind velocity in the earth frame [m/s], payload mass [kg]."""
+    """Exogenous conditions: wind velocity in the earth frame [m/s], payload mass [kg].
+
+    ``payload`` may also be the link inertias with the payload merged in
+    (:func:`tandemarm.model.multibody.link_inertias`), computed once for many evaluations.
+    """
 
     wind: Array
     payload: Array
@@ -141,7 +145,7 @@ def _dynamics(params: Params, x: Array, u: Array, env: Env, joint_mode: str):
 
 
 def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj: Array,
-                       env: Env, joint_mode: str):
+                       env: Env, joint_mode: str, joint_inertia_add: Array | None = None):
     if joint_mode not in JOINT_MODES:
         raise ValueError(f"joint_mode = {joint_mode!r}: allowed {JOINT_MODES}")
     phi, theta, psi = x[3], x[4], x[5]
@@ -152,7 +156,7 @@ def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj:
     aero = aero_wrench(params, x, omega, delta, env)
     if joint_mode == "torque":
         Q = jnp.concatenate([aero.wrench, uj])
-        nudot = mb.forward_dynamics(params, q, nu, Q, g_b, env.payload)
+        nudot = mb.forward_dynamics(params, q, nu, Q, g_b, env.payload, joint_inertia_add)
         tau = uj
     else:
         nudot, tau = mb.forward_dynamics_prescribed(params, q, nu, uj, aero.wrench, g_b,
@@ -172,14 +176,18 @@ def plant(params: Params, x: Array, u: Array, env: Env, joint_mode: str = "torqu
 
 
 def plant_actuated(params: Params, x: Array, omega: Array, delta: Array, uj: Array, env: Env,
-                   joint_mode: str = "torque") -> tuple[Array, Aero, Array]:
+                   joint_mode: str = "torque", joint_inertia_add: Array | None = None
+                   ) -> tuple[Array, Aero, Array]:
     """(ẋ, aerodynamic breakdown, joint torques [N m]) with the actuators given directly.
 
     ``omega`` (4,) rotor speeds [rad/s] and ``delta`` (2,) vane angles [rad] (e.g. the
     :func:`mixer` output after the closed loop's saturation), ``uj`` (3,) joint torques [N m]
     or accelerations [rad/s²] by ``joint_mode``. :func:`plant` is this after the mixer.
+    ``joint_inertia_add`` (3,) [kg m²] (torque mode only) is added to the joints' diagonal
+    of the mass matrix: the implicit treatment of a stiff joint damping in an explicit
+    integrator (:func:`tandemarm.model.multibody.forward_dynamics`).
     """
-    return _dynamics_actuated(params, x, omega, delta, uj, env, joint_mode)
+    return _dynamics_actuated(params, x, omega, delta, uj, env, joint_mode, joint_inertia_add)
 
 
 def plant_details(params: Params, x: Array, u: Array, env: Env,
