@@ -75,6 +75,43 @@ def test_torque_speed_envelope(params):
     np.testing.assert_allclose(lo, [-ts, -ts, 0.0], atol=1e-15)
 
 
+def _stall_run(params, n_sub, n=50):
+    """Hover rotor speeds, vanes at trim, joint 3 commanded at the stall torque, 0.5 s."""
+    from tandemarm.model.plant import mixer
+    from tandemarm.trim import hover_trim
+
+    tr = hover_trim(params)
+    om, de = mixer(params, jnp.asarray(tr.ub))
+    tau = jnp.array([0.0, 0.0, float(params.joint.torque_max)])
+    blk = Block("cmd", ("x",), ("omega", "delta", "tau"), lambda p, b: (),
+                lambda p, b, s, sig: (s, {"omega": om, "delta": de, "tau": tau}))
+    loop = Loop([blk], ("wind", "payload"), ts=0.01, n_sub=n_sub)
+    return loop.run(params, {}, jnp.asarray(tr.x), {"wind": np.zeros((n, 3)),
+                                                     "payload": np.zeros(n)})
+
+
+@pytest.mark.slow
+def test_servo_line_is_stable_at_the_controller_step(params):
+    """At stall torque the joint runs up the torque–speed line to just under ω_0.
+
+    Explicitly (before the implicit treatment) the line's damping, −3000 1/s on the light
+    distal joint, made RK4 at 10 ms swing the joint to −119 rad/s and at 5 ms settle at
+    1.3 rad/s. Now the default step and 5 ms agree with a 2.5 ms reference within 0.02 rad/s
+    after 0.1 s, stay within 0.9–1 ω_0 over 0.05–0.2 s (bounded by 1.35 ω_0 in the first
+    sample's transient) and the line is flagged.
+    """
+    w0 = float(params.joint.speed_max)
+    ref = _stall_run(params, 4).x[:, 17]
+    for n_sub in (1, 2):
+        r = _stall_run(params, n_sub)
+        qd = r.x[:, 17]
+        assert np.all(np.abs(qd) < 1.35 * w0), (n_sub, qd.min(), qd.max())
+        assert np.all(np.abs(qd[10:] - ref[10:]) < 0.02), (n_sub, np.abs(qd - ref).max())
+        # on the line, loaded only by gravity and the base's reaction: just under ω_0
+        assert np.all((0.9 * w0 < qd[5:21]) & (qd[5:21] < w0)), qd[5:21]
+        assert r.signals["sat_speed"][5:, 2].all() and not r.signals["sat_speed"][:, :2].any()
+
+
 def test_sensor_noise_statistics_and_seed(params):
     a = sensor_noise(params, 20000, 3)
     np.testing.assert_array_equal(a, sensor_noise(params, 20000, 3))

@@ -48,7 +48,15 @@ Inside the plant derivative the joint torque is further limited by the servo's t
 line (a DC motor at its supply voltage, Dynamixel XH430: stall torque τ_s = ``torque_max`` at
 rest, zero torque at the no-load speed ω_0 = ``speed_max``): τ ∈ [−τ_s min(1, 1 + q̇/ω_0),
 τ_s min(1, 1 − q̇/ω_0)] (the current limit caps braking at τ_s). So no joint can be driven
-faster than ω_0. Every limit hit is recorded per sample (``sat_*`` signals) and reported.
+faster than ω_0. On the line the servo is a damper b = τ_s/ω_0 = 0.85 N m s/rad acting on
+the light distal links: the joint eigenvalue −b (M⁻¹)_qq reaches −3000 1/s, far outside
+explicit RK4's stability interval at any practical step (h λ = −15 at 5 ms; the joint speed
+then chatters between ±100 rad/s instead of settling at ω_0). :func:`servo_torque` treats
+that damping implicitly (backward Euler, h b added to the joint's inertia while on the line),
+which is stable at any step and exact in the steady state (the no-load speed), at the price
+of a first-order transient of ≈ h instead of the true ≈ 0.3 ms. Every limit hit is recorded
+per sample (``sat_*`` signals, ``sat_speed`` for the line at the sample's start) and
+reported.
 
 A non-finite state stops nothing inside the scan (the last finite state is held and the
 sample flagged); :func:`Loop.run` then raises :class:`~tandemarm.sim.integrate.
@@ -70,11 +78,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from tandemarm.model.multibody import link_inertias
 from tandemarm.model.plant import STATE_NAMES, Env, mixer, plant_actuated
 from tandemarm.params import Params
-from tandemarm.sim.integrate import PLANT_DT, SimulationDiverged, rk4_step
+from tandemarm.sim.integrate import SimulationDiverged, rk4_step
 
 __all__ = [
+    "N_SUB",
     "PLANT_INPUTS",
     "U_REF_MAX",
     "Block",
@@ -92,8 +102,16 @@ __all__ = [
     "sensor_block",
     "sensor_noise",
     "sensor_sigma",
+    "servo_torque",
 ]
 
+#: Default plant RK4 steps per controller sample: one (a 10 ms step at ts = 10 ms). Over the
+#: 60 s scenarios 2, 3.2 and 3.3 in closed loop (BC and AC) it stays within 3.4e-6 m of
+#: position, 6.6e-5° of attitude and 1e-6 rad of joint angle of a 2.5 ms reference (2 steps:
+#: 2.3e-7 m) -- four orders below the sensor noise -- and costs half of two steps
+#: (benchmarks/loop_step_convergence.py, docs/simulation.md). The stiff torque–speed line of
+#: the servos is integrated implicitly (:func:`servo_torque`), so the step is free of it.
+N_SUB = 1
 #: Signals the plant stage takes from the blocks / exogenous inputs.
 PLANT_INPUTS = ("omega", "delta", "tau", "wind", "payload")
 #: Order of the hover model's states x_b in the 18-state plant vector.
@@ -142,6 +160,23 @@ def joint_torque_limits(params: Params, qdot: Array) -> tuple[Array, Array]:
     return -ts * jnp.minimum(1.0, 1.0 + r), ts * jnp.minimum(1.0, 1.0 - r)
 
 
+def servo_torque(params: Params, tau_cmd: Array, qdot: Array, h: float
+                 ) -> tuple[Array, Array, Array]:
+    """Joint torque after the servo's torque–speed line, for an integrator step ``h`` [s].
+
+    Returns ``(tau, inertia_add, on_line)``: ``tau`` (3,) [N m] the command clipped to
+    :func:`joint_torque_limits`; ``inertia_add`` (3,) [kg m²] = h b on the joints whose
+    command is cut by the back-EMF part of the line (not the current cap τ_s), b = τ_s/ω_0
+    the line's slope [N m s/rad], to be added to the mass matrix's joint diagonal
+    (:func:`~tandemarm.model.plant.plant_actuated`): with τ = c − b q̇ there, that is
+    backward Euler on the stiff damping (module docstring); ``on_line`` (3,) bool.
+    """
+    ts, w0 = params.joint.torque_max, params.joint.speed_max
+    lo, hi = joint_torque_limits(params, qdot)
+    on_line = ((tau_cmd > hi) & (qdot > 0.0)) | ((tau_cmd < lo) & (qdot < 0.0))
+    return jnp.clip(tau_cmd, lo, hi), jnp.where(on_line, h * ts / w0, 0.0), on_line
+
+
 class Loop:
     """A checked list of blocks plus the plant (module docstring).
 
@@ -155,7 +190,7 @@ class Loop:
     ts : float
         Controller sample time [s].
     n_sub : int
-        Plant RK4 steps per sample (plant step ``ts / n_sub``).
+        Plant RK4 steps per sample (plant step ``ts / n_sub``), default :data:`N_SUB`.
     joint_mode : {"torque", "prescribed"}
         How the plant takes ``tau`` (torques [N m] or joint accelerations [rad/s²]).
     """
@@ -165,7 +200,7 @@ class Loop:
         if not (isinstance(ts, int | float) and 0 < ts <= 0.1):
             raise WiringError(f"ts = {ts!r} s: allowed (0, 0.1]")
         if n_sub is None:
-            n_sub = max(1, round(ts / PLANT_DT))
+            n_sub = N_SUB
         if not (isinstance(n_sub, int) and 1 <= n_sub <= 100):
             raise WiringError(f"n_sub = {n_sub!r}: allowed integers 1..100")
         self.blocks = tuple(blocks)
@@ -199,14 +234,15 @@ class Loop:
     # ------------------------------------------------------------------ the scan
     def _plant_rhs(self, params: Params):
         joint_mode = self.joint_mode
+        h = self.ts / self.n_sub
 
         def f(x, held):
-            omega, delta, tau, wind, payload = held
+            omega, delta, tau, wind, links = held
+            add = None
             if joint_mode == "torque":
-                lo, hi = joint_torque_limits(params, x[15:18])
-                tau = jnp.clip(tau, lo, hi)
-            return plant_actuated(params, x, omega, delta, tau, Env(wind, payload),
-                                  joint_mode)[0]
+                tau, add, _ = servo_torque(params, tau, x[15:18], h)
+            return plant_actuated(params, x, omega, delta, tau, Env(wind, links),
+                                  joint_mode, add)[0]
         return f
 
     def _run_one(self, params: Params, bparams: Mapping[str, Any], x0: Array,
@@ -214,6 +250,7 @@ class Loop:
         f = self._plant_rhs(params)
         h = self.ts / self.n_sub
         states0 = {b.name: b.init(params, bparams.get(b.name)) for b in self.blocks}
+        layout: list[tuple[str, tuple[int, ...]]] = []  # recorded while tracing the body
 
         def body(carry, ex):
             x, states, ok = carry
@@ -225,17 +262,31 @@ class Loop:
                                  {k: sig[k] for k in b.inputs})
                 new_states[b.name] = st
                 sig.update(out)
-            held = tuple(jnp.asarray(sig[k], dtype=float) for k in PLANT_INPUTS)
+            held = [jnp.asarray(sig[k], dtype=float) for k in PLANT_INPUTS]
+            if self.joint_mode == "torque":
+                sig["sat_speed"] = servo_torque(params, held[2], x[15:18], h)[2].astype(float)
+            # the payload is held over the sample: merge it into the link inertias once
+            held[4] = link_inertias(params.arm, held[4])
             xn = x
             for _ in range(self.n_sub):
-                xn = rk4_step(f, xn, held, h)
+                xn = rk4_step(f, xn, tuple(held), h)
             fin = jnp.all(jnp.isfinite(xn)) & ok
             xn = jnp.where(fin, xn, x)
-            del sig["x"]
-            return (xn, new_states, fin), (xn, sig, fin)
+            # every block output in one row per sample (one buffer update instead of one per
+            # signal); the exogenous signals are inputs and are not recorded again
+            outs = {k: v for k, v in sig.items() if k not in ex and k != "x"}
+            layout[:] = [(k, tuple(jnp.shape(v))) for k, v in outs.items()]
+            row = jnp.concatenate([xn, fin[None].astype(float)]
+                                  + [jnp.ravel(jnp.asarray(v, dtype=float)) for v in outs.values()])
+            return (xn, new_states, fin), row
 
-        (_, _, _), (xs, sigs, oks) = jax.lax.scan(body, (x0, states0, jnp.array(True)), exo)
-        return jnp.concatenate([x0[None], xs]), sigs, oks
+        (_, _, _), rows = jax.lax.scan(body, (x0, states0, jnp.array(True)), exo)
+        sigs, off = {}, 19
+        for k, shape in layout:
+            size = math.prod(shape)
+            sigs[k] = rows[:, off:off + size].reshape(rows.shape[0], *shape)
+            off += size
+        return jnp.concatenate([x0[None], rows[:, :18]]), sigs, rows[:, 18] > 0.5
 
     def _run_batch(self, params, bparams, x0, exo, batched: bool):
         if batched:
@@ -278,8 +329,10 @@ class Loop:
         exo_j = {k: jnp.asarray(v, dtype=float) for k, v in exo.items()}
         x0 = jnp.asarray(x0, dtype=float)
         xs, sigs, oks = self._run(params, bparams, x0, exo_j, batched=batched)
-        res = LoopResult(t=np.arange(n) * self.ts, x=np.asarray(xs),
-                         signals={k: np.asarray(v) for k, v in sigs.items()}, ok=np.asarray(oks))
+        signals = {k: np.asarray(v, dtype=float) for k, v in exo.items()}
+        signals.update({k: np.asarray(v) for k, v in sigs.items()})
+        res = LoopResult(t=np.arange(n) * self.ts, x=np.asarray(xs), signals=signals,
+                         ok=np.asarray(oks))
         if check:
             check_result(res, self.ts)
         return res

@@ -92,6 +92,7 @@ _SIGNALS: dict[str, tuple[str, tuple[tuple[str, str], ...]]] = {
     "sat_omega": ("sat_omega_", tuple((r, "1") for r in _ROTORS)),
     "sat_delta": ("sat_delta_", (("front", "1"), ("rear", "1"))),
     "sat_tau": ("sat_tau_", tuple((j, "1") for j in _JOINTS)),
+    "sat_speed": ("sat_speed_", tuple((j, "1") for j in _JOINTS)),
     "ok": ("ok", (("", "1"),)),
     "ee": ("ee_", _XYZ("m")),
     "ee_ref": ("ee_ref_", _XYZ("m")),

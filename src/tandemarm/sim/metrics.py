@@ -185,7 +185,9 @@ def step_response(t: np.ndarray, y: np.ndarray, t_step: float, y0: float, amp: f
 def _limits(params: Params, tr: dict[str, np.ndarray]) -> dict[str, Any]:
     t = tr["t"]
     out: dict[str, Any] = {}
-    for k in ("sat_omega", "sat_delta", "sat_tau"):
+    for k in ("sat_omega", "sat_delta", "sat_tau", "sat_speed"):
+        if k not in tr:
+            continue
         hit = np.any(tr[k] > 0, axis=-1)
         out[k.replace("sat_", "") + "_saturated_fraction"] = float(hit.mean())
         out[k.replace("sat_", "") + "_first_saturated_s"] = (float(t[np.argmax(hit)])

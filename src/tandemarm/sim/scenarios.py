@@ -280,7 +280,8 @@ class ScenarioResult:
 def run_scenarios(names: Sequence[str], params: Params | None = None, *,
                   controllers: Sequence[str] = CONTROLLERS, gains: str = "ours", seed: int = 0,
                   noise: bool = False, delay: bool = False, gust: str = "light",
-                  design=None, progress: Callable[[str], None] | None = None
+                  design=None, n_sub: int | None = None,
+                  progress: Callable[[str], None] | None = None
                   ) -> dict[str, ScenarioResult]:
     """Run scenarios with the given controllers, all in one batch (module docstring).
 
@@ -301,6 +302,9 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
         Dryden severity of scenario 3.3.
     design : CompositeDesign, optional
         Use this design instead of :func:`~tandemarm.control.composite.design_composite`.
+    n_sub : int, optional
+        Plant RK4 steps per controller sample (default: :func:`~tandemarm.sim.closed_loop.
+        composite_loop`'s).
     progress : callable(str), optional
 
     Returns
@@ -327,7 +331,7 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
         design = design_composite(params, gains, progress=say)
     ts = design.ts
     delay_n = round(float(params.sensor.delay) / ts) if delay else 0
-    loop = composite_loop(ts, delay_n)
+    loop = composite_loop(ts, delay_n, n_sub)
     say(f"building scenario signals {', '.join(names)} (seed {seed})")
     scen = {n: build_scenario(n, params, ts=ts, seed=seed, gust=gust) for n in names}
     n_max = max(_n(s.duration, ts) for s in scen.values())
