@@ -1,9 +1,10 @@
 """Benchmark of the closed-loop scenarios (section 4): compile time, wall time, real-time factor.
 
 First the closed loop alone (``Loop.run``, no post-processing) on scenario 2 (60 s): BC and
-AC single, and both in one batch. Then end to end (``run_scenarios``: signals, simulation,
-gripper and disturbance post-processing, metrics): each scenario with BC and AC in one batch
-of 2 (as ``tandemarm scenario N --controller both``), then every scenario at once (as
+AC single, BC with the previous plant step (2 × 5 ms) side by side, both in one batch, and a
+batch of 8 (4 BC, 4 AC: the Monte Carlo case). Then end to end (``run_scenarios``: signals,
+simulation, gripper and disturbance post-processing, metrics): each scenario with BC and AC in
+one batch of 2 (as ``tandemarm scenario N --controller both``), then every scenario at once (as
 ``tandemarm reproduce``: 16 runs padded to 60 s). The design comes from the on-disk cache
 (``design_composite``); its time is reported separately. Compile time = first call minus the
 best later call. The real-time factor is simulated seconds per wall second, per run (batch ×
@@ -75,16 +76,26 @@ def main() -> None:
         loop_rows.append({"case": f"single {label}", "wall_s": best, "compile_s": first - best,
                           "real_time_factor": DURATION["2"] / best,
                           "us_per_sample": best / n * 1e6})
-    bps = [composite_block_params(design, adaptive=a) for a in (False, True)]
-    bpb = jax.tree.map(lambda *a: jnp.stack(a), *bps)
-    exob = {k: np.stack([v, v]) for k, v in exo.items()}
-    x0b = np.stack([design.x_trim] * 2)
-    first, best = _time(lambda: loop.run(params, bpb, x0b, exob, batched=True), args.repeat)
-    loop_rows.append({"case": "batch BC+AC", "wall_s": best, "compile_s": first - best,
-                      "real_time_factor": 2 * DURATION["2"] / best,
-                      "us_per_sample": best / n / 2 * 1e6})
+    # side by side: the previous default, two RK4 steps of 5 ms per sample
+    loop2 = composite_loop(design.ts, 0, 2)
+    bp = composite_block_params(design, adaptive=False)
+    first, best = _time(lambda: loop2.run(params, bp, design.x_trim, exo), args.repeat)
+    loop_rows.append({"case": "single BC, 2 x 5 ms", "wall_s": best, "compile_s": first - best,
+                      "real_time_factor": DURATION["2"] / best,
+                      "us_per_sample": best / n * 1e6})
+    for nb in (2, 8):  # BC+AC as `scenario 2 --controller both`; 8 as a Monte Carlo batch
+        bps = [composite_block_params(design, adaptive=bool(i % 2)) for i in range(nb)]
+        bpb = jax.tree.map(lambda *a: jnp.stack(a), *bps)
+        exob = {k: np.stack([v] * nb) for k, v in exo.items()}
+        x0b = np.stack([design.x_trim] * nb)
+        first, best = _time(lambda bpb=bpb, exob=exob, x0b=x0b: loop.run(
+            params, bpb, x0b, exob, batched=True), args.repeat)
+        loop_rows.append({"case": "batch BC+AC" if nb == 2 else f"batch {nb} (BC, AC)",
+                          "batch": nb, "wall_s": best, "compile_s": first - best,
+                          "real_time_factor": nb * DURATION["2"] / best,
+                          "us_per_sample": best / n / nb * 1e6})
     for r in loop_rows:
-        print(f"closed loop alone, scenario 2 (60 s), {r['case']:<12}: wall {r['wall_s']:.3f} s "
+        print(f"closed loop alone, scenario 2 (60 s), {r['case']:<20}: wall {r['wall_s']:.3f} s "
               f"(compile {r['compile_s']:.1f} s), {r['us_per_sample']:.1f} us per run-sample, "
               f"real-time x{r['real_time_factor']:.0f} per run", flush=True)
     rows = []

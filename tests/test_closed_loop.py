@@ -251,3 +251,35 @@ def test_sensor_delay_is_a_fifo_of_whole_samples(params):
     np.testing.assert_array_equal(out["y"], 1.5)
     with pytest.raises(WiringError, match="delay"):
         sensor_block(-1)
+
+
+@pytest.mark.slow
+def test_sensor_noise_response_is_small_and_linear(params, design):
+    """Hover with the arm at its posture, 5 s, sensor noise ×0, ×1, ×2 (BC and AC, one batch).
+
+    The noise must reach the loop (the runs differ), leave it in its small-signal range (the
+    largest deviation from the noise-free run < 5 cm in position, < 2° in attitude and joints;
+    measured 3.6–6.8 mm, 0.2–0.5° and 0.3°) and act linearly there: doubling the noise
+    doubles the deviation (within 5 %; measured within 1.4 %)."""
+    import jax
+
+    n = 500
+    loop = composite_loop(design.ts)
+    q_ref = np.zeros((n, 9))
+    q_ref[:, :3] = np.asarray(params.arm.q0)
+    base = sensor_noise(params, n, 1)
+    runs = [(a, s) for a in (False, True) for s in (0.0, 1.0, 2.0)]
+    bps = [composite_block_params(design, adaptive=a) for a, _ in runs]
+    bpb = jax.tree.map(lambda *a: jnp.stack(a), *bps)
+    exo = {"p_ref": np.zeros((n, 4)), "q_ref": q_ref, "payload": np.zeros(n),
+           "payload_est": np.zeros(n), "wind": np.zeros((n, 3)), "noise": base}
+    exob = {k: np.stack([v * s if k == "noise" else v for _, s in runs]) for k, v in exo.items()}
+    res = loop.run(params, bpb, np.stack([design.x_trim] * len(runs)), exob, batched=True)
+    for i in (0, 3):  # BC, AC
+        x0, x1, x2 = res.x[i], res.x[i + 1], res.x[i + 2]
+        for sl, cap in ((slice(0, 3), 0.05), (slice(3, 6), np.radians(2.0)),
+                        (slice(12, 15), np.radians(2.0))):
+            d1 = np.abs(x1[:, sl] - x0[:, sl]).max()
+            d2 = np.abs(x2[:, sl] - x0[:, sl]).max()
+            assert 0 < d1 < cap, (i, sl, d1)
+            assert 1.9 < d2 / d1 < 2.1, (i, sl, d1, d2)

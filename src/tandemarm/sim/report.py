@@ -147,10 +147,12 @@ def _section_table3(ctx: _Ctx) -> list[str]:
     ours = _get(ctx.metrics, "table3", "ours") or {
         c: ctx.run(label, c, "rmse") for c in res.controllers if ctx.run(label, c, "rmse")}
     paper = _get(ctx.metrics, "table3", "paper") or PAPER_CLAIMS["table3_rmse"]
+    # simulated rows: "ours" with our gains; with the printed gains say so (both simulated)
+    tag = "ours" if getattr(res, "gains", "ours") == "ours" else "simulated, printed gains"
     rows = []
     for c in ("bc", "ac"):
         if ours.get(c):
-            rows.append([f"{_NAME[c]} (ours){_flag(ctx.div.get((label, c)))}"]
+            rows.append([f"{_NAME[c]} ({tag}){_flag(ctx.div.get((label, c)))}"]
                         + [fmt(ours[c].get(k)) for k, _ in _T3_COLS])
     for c in ("bc", "ac"):
         if c in paper:
@@ -162,7 +164,7 @@ def _section_table3(ctx: _Ctx) -> list[str]:
 
     have_both = all(ours.get(c) for c in ("bc", "ac"))
     if have_both:
-        rows.append(["AC/BC (ours)"] + [fmt(ratio(ours, k), 3) for k, _ in _T3_COLS])
+        rows.append([f"AC/BC ({tag})"] + [fmt(ratio(ours, k), 3) for k, _ in _T3_COLS])
     rows.append(["AC/BC (paper)"] + [fmt(ratio(paper, k), 3) for k, _ in _T3_COLS])
     out += _table(["controller", *[h for _, h in _T3_COLS]], rows)
     out.append("")
