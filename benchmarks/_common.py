@@ -29,3 +29,20 @@ def best_time(fn, *args, repeat: int) -> float:
         jax.block_until_ready(fn(*args))
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def write_results(name: str, out: dict) -> None:
+    """Write ``out`` as ``benchmarks/results/<name>.json`` and say where; the machine's core
+    count, platform and JAX version are added under ``machine`` if not given."""
+    import json
+    import platform
+    from pathlib import Path
+
+    import jax
+
+    out.setdefault("machine", {"cores": os.cpu_count(), "platform": platform.platform(),
+                               "jax": jax.__version__})
+    path = Path(__file__).parent / "results" / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2))
+    print(f"wrote {path}")

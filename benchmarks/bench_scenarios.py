@@ -17,14 +17,12 @@ a table and writes ``benchmarks/results/scenarios.json``; nothing is asserted.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
 import time
-from pathlib import Path
 
-from _common import limit_threads
+from _common import limit_threads, write_results
 
 limit_threads(sys.argv)
 
@@ -122,10 +120,7 @@ def main() -> None:
            "all": {"runs": 16, "first_call_s": first, "wall_s": best,
                    "simulated_run_seconds": total_sim,
                    "real_time_factor_per_run": total_sim / best}}
-    path = Path(__file__).parent / "results" / "scenarios.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=2))
-    print(f"wrote {path}")
+    write_results("scenarios", out)
 
 
 if __name__ == "__main__":

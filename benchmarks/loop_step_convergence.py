@@ -13,18 +13,13 @@ Wall times include compilation (one per step count). Prints a table and writes
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import sys
 import time
-from pathlib import Path
 
-from _common import limit_threads
+from _common import limit_threads, write_results
 
 limit_threads(sys.argv)
 
-import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import tandemarm  # noqa: E402
@@ -65,12 +60,7 @@ def main() -> None:
                 print(f"scenario {name:>4} {key[1]}: {n} step(s) vs {ref}: position "
                       f"{row['max_position_m']:.2e} m, attitude {row['max_attitude_deg']:.2e} "
                       f"deg, joints {row['max_joint_rad']:.2e} rad")
-    out = {"machine": {"cores": os.cpu_count(), "platform": platform.platform(),
-                       "jax": jax.__version__}, "steps": steps, "wall_s": wall, "rows": rows}
-    path = Path(__file__).parent / "results" / "loop_step_convergence.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=2))
-    print(f"wrote {path}")
+    write_results("loop_step_convergence", {"steps": steps, "wall_s": wall, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -50,8 +50,9 @@ rest, zero torque at the no-load speed ω_0 = ``speed_max``): τ ∈ [−τ_s mi
 τ_s min(1, 1 − q̇/ω_0)] (the current limit caps braking at τ_s). So no joint can be driven
 faster than ω_0. On the line the servo is a damper b = τ_s/ω_0 = 0.85 N m s/rad acting on
 the light distal links: the joint eigenvalue −b (M⁻¹)_qq reaches −3000 1/s, far outside
-explicit RK4's stability interval at any practical step (h λ = −15 at 5 ms; the joint speed
-then chatters between ±100 rad/s instead of settling at ω_0). :func:`servo_torque` treats
+explicit RK4's stability interval at any practical step (h λ = −15 at 5 ms: a joint held at
+stall torque reached −119 rad/s at a 10 ms step, and settled at 1.3 instead of 4.7 rad/s at
+5 ms). :func:`servo_torque` treats
 that damping implicitly (backward Euler, h b added to the joint's inertia while on the line),
 which is stable at any step and exact in the steady state (the no-load speed), at the price
 of a first-order transient of ≈ h instead of the true ≈ 0.3 ms. Every limit hit is recorded
@@ -106,8 +107,8 @@ __all__ = [
 ]
 
 #: Default plant RK4 steps per controller sample: one (a 10 ms step at ts = 10 ms). Over the
-#: 60 s scenarios 2, 3.2 and 3.3 in closed loop (BC and AC) it stays within 3.4e-6 m of
-#: position, 6.6e-5° of attitude and 1e-6 rad of joint angle of a 2.5 ms reference (2 steps:
+#: 60 s scenarios 2, 3.2 and 3.3 in closed loop (BC and AC) it stays within 3.3e-6 m of
+#: position, 6.5e-5° of attitude and 1e-6 rad of joint angle of a 2.5 ms reference (2 steps:
 #: 2.3e-7 m) -- four orders below the sensor noise -- and costs half of two steps
 #: (benchmarks/loop_step_convergence.py, docs/simulation.md). The stiff torque–speed line of
 #: the servos is integrated implicitly (:func:`servo_torque`), so the step is free of it.
@@ -171,10 +172,10 @@ def servo_torque(params: Params, tau_cmd: Array, qdot: Array, h: float
     (:func:`~tandemarm.model.plant.plant_actuated`): with τ = c − b q̇ there, that is
     backward Euler on the stiff damping (module docstring); ``on_line`` (3,) bool.
     """
-    ts, w0 = params.joint.torque_max, params.joint.speed_max
+    tau_s, w0 = params.joint.torque_max, params.joint.speed_max
     lo, hi = joint_torque_limits(params, qdot)
     on_line = ((tau_cmd > hi) & (qdot > 0.0)) | ((tau_cmd < lo) & (qdot < 0.0))
-    return jnp.clip(tau_cmd, lo, hi), jnp.where(on_line, h * ts / w0, 0.0), on_line
+    return jnp.clip(tau_cmd, lo, hi), jnp.where(on_line, h * tau_s / w0, 0.0), on_line
 
 
 class Loop:

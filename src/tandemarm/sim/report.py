@@ -302,7 +302,7 @@ def _limits_rows(ctx: _Ctx) -> list[list[str]]:
         rpm = f"{fmt(lim.get('rotor_speed_min_rpm'), 0)}–{fmt(lim.get('rotor_speed_max_rpm'), 0)}"
         rows.append([ctx.res.scenario.name, label, _NAME.get(c, c),
                      "ok" if td is None else f"**DIVERGED at t = {td:.2f} s**",
-                     sat("omega"), sat("delta"), sat("tau"), speed, rpm,
+                     sat("omega"), sat("delta"), sat("tau"), sat("speed"), speed, rpm,
                      fmt(lim.get("vane_max_deg"), 1), fmt(lim.get("attitude_max_deg"), 1)])
     return rows
 
@@ -361,10 +361,12 @@ def render_markdown(results: Mapping[str, Any],
     rows = [r for ctx in ctxs.values() for r in _limits_rows(ctx)]
     out += ["## Actuator limits hit", "",
             "Clipped: share of the samples where a command was clipped (rotor speed, vane "
-            "angle, joint torque) and the first time; joint speed: largest |q̇| against the "
-            "servo's no-load speed.", ""]
+            "angle, joint torque; torque–speed line: a joint torque cut by the servo's "
+            "back-EMF) and the first time; joint speed: largest |q̇| against the servo's "
+            "no-load speed.", ""]
     out += _table(["scenario", "run", "controller", "status", "rotor speed clipped",
-                   "vane clipped", "joint torque clipped", "joint speed max / limit (rad/s)",
+                   "vane clipped", "joint torque clipped", "on torque–speed line",
+                   "joint speed max / limit (rad/s)",
                    "rotor speed range (rpm)", "vane max (deg)", "tilt max (deg)"], rows)
     out.append("")
     if figures is None:
