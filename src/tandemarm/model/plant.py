@@ -148,6 +148,9 @@ def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj:
                        env: Env, joint_mode: str, joint_inertia_add: Array | None = None):
     if joint_mode not in JOINT_MODES:
         raise ValueError(f"joint_mode = {joint_mode!r}: allowed {JOINT_MODES}")
+    if joint_inertia_add is not None and joint_mode != "torque":
+        raise ValueError("joint_inertia_add applies to torque-driven joints only "
+                         f"(joint_mode = {joint_mode!r})")
     phi, theta, psi = x[3], x[4], x[5]
     R = euler_to_rotation(phi, theta, psi)
     g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
