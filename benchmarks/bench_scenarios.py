@@ -11,15 +11,22 @@ best later call. The real-time factor is simulated seconds per wall second, per 
 duration / wall) and per batch. Times after compilation are the best of ``--repeat``. Prints
 a table and writes ``benchmarks/results/scenarios.json``; nothing is asserted.
 
-    python benchmarks/bench_scenarios.py [--repeat 2] [--threads 1]
+Side by side in the same run, a child process repeats the closed-loop-alone cases with
+tandemarm's XLA:CPU option off (``TANDEMARM_XLA_SMALL_LOOP=0``: every loop runs kernel by
+kernel, :mod:`tandemarm._xla`); the option is set per process, so it cannot be toggled in one.
+
+    python benchmarks/bench_scenarios.py [--repeat 2] [--threads 1] [--loop-only]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 
 from _common import limit_threads, write_results
@@ -49,7 +56,25 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--threads", default="1")
+    ap.add_argument("--loop-only", action="store_true",
+                    help="only the closed-loop-alone cases (no end-to-end scenarios)")
+    ap.add_argument("--json", help=argparse.SUPPRESS)  # the child's rows go here
     args = ap.parse_args()
+    from tandemarm._xla import small_loop_bytes
+
+    off_rows = []
+    if small_loop_bytes() is not None and not args.json:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "rows.json")
+            env = dict(os.environ, TANDEMARM_XLA_SMALL_LOOP="0")
+            env.pop("XLA_FLAGS", None)
+            print("closed loop alone with the XLA option off (child process) ...", flush=True)
+            subprocess.run([sys.executable, __file__, "--loop-only", "--json", path,
+                            "--repeat", str(args.repeat), "--threads", args.threads],
+                           env=env, check=True)
+            off_rows = json.load(open(path))
+            for r in off_rows:
+                r["case"] += ", option off"
     params = tandemarm.load_params()
     t0 = time.perf_counter()
     design = design_composite(params, "ours")
@@ -93,9 +118,18 @@ def main() -> None:
                           "real_time_factor": nb * DURATION["2"] / best,
                           "us_per_sample": best / n / nb * 1e6})
     for r in loop_rows:
-        print(f"closed loop alone, scenario 2 (60 s), {r['case']:<20}: wall {r['wall_s']:.3f} s "
+        r["xla_small_loop_bytes"] = small_loop_bytes()
+    if args.json:
+        json.dump(loop_rows, open(args.json, "w"))
+        return
+    loop_rows += off_rows
+    for r in loop_rows:
+        print(f"closed loop alone, scenario 2 (60 s), {r['case']:<32}: wall {r['wall_s']:.3f} s "
               f"(compile {r['compile_s']:.1f} s), {r['us_per_sample']:.1f} us per run-sample, "
               f"real-time x{r['real_time_factor']:.0f} per run", flush=True)
+    if args.loop_only:
+        write_results("scenarios_loop", {"loop_only": loop_rows})
+        return
     rows = []
     for name in SCENARIOS:
         first, best = _time(lambda n=name: run_scenarios([n], params, design=design),

@@ -12,6 +12,8 @@ in m) and 1e-9 relative to the largest component for larger vectors (forces with
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import numpy as np
 import pinocchio as pin
@@ -29,6 +31,7 @@ P = tandemarm.load_params()
 _mass_matrix = jax.jit(mb.mass_matrix)
 _rnea = jax.jit(mb.rnea)
 _fd = jax.jit(mb.forward_dynamics)
+_fd_blocks = jax.jit(functools.partial(mb.forward_dynamics, solver="blocks"))
 _fd_prescribed = jax.jit(mb.forward_dynamics_prescribed)
 _end_effector = jax.jit(mb.end_effector)
 
@@ -140,6 +143,9 @@ def test_forward_dynamics_vs_aba(payload):
         a_pin = pin.aba(pa.model, pa.data, s.q_pin, s.nu, Q)
         a = _fd(P, s.q, s.nu, Q, s.g_b, s.payload)
         _check(f"forward_dynamics[{k}]", a, a_pin)
+        # the block (Schur-complement) solver of the single closed-loop run
+        _check(f"forward_dynamics blocks[{k}]", _fd_blocks(P, s.q, s.nu, Q, s.g_b, s.payload),
+               a_pin)
 
 
 @PAYLOADS

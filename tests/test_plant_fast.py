@@ -106,9 +106,11 @@ def test_fast_paths_vmap_and_jacfwd(which):
         assert _rel(a, b) < 1e-10
 
 
-def test_forward_dynamics_added_joint_inertia_and_precomputed_links():
+@pytest.mark.parametrize("solver", mb.SOLVERS)
+def test_forward_dynamics_added_joint_inertia_and_precomputed_links(solver):
     """``joint_inertia_add`` solves (M + diag(0₆, d)) ν̇ = Q − h (the closed loop's implicit
-    servo damping); precomputed link inertias give the same ν̇ as the payload mass."""
+    servo damping), by either solver; precomputed link inertias give the same ν̇ as the
+    payload mass."""
     rng = np.random.default_rng(7)
     for _ in range(5):
         q = jnp.asarray(rng.uniform(-1.5, 1.5, 3))
@@ -119,8 +121,10 @@ def test_forward_dynamics_added_joint_inertia_and_precomputed_links():
         pay = float(rng.uniform(0.0, 0.2))
         M, h = mb._mass_and_bias_rnea(P, q, nu, g, pay)
         ref = np.linalg.solve(np.asarray(M) + np.diag(np.r_[np.zeros(6), d]), Q - h)
-        got = mb.forward_dynamics(P, q, nu, Q, g, pay, d)
+        got = mb.forward_dynamics(P, q, nu, Q, g, pay, d, solver)
         np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10)
         li = mb.link_inertias(P.arm, pay)
-        np.testing.assert_array_equal(mb.forward_dynamics(P, q, nu, Q, g, li),
-                                      mb.forward_dynamics(P, q, nu, Q, g, pay))
+        np.testing.assert_array_equal(mb.forward_dynamics(P, q, nu, Q, g, li, solver=solver),
+                                      mb.forward_dynamics(P, q, nu, Q, g, pay, solver=solver))
+    with pytest.raises(ValueError, match="solver"):
+        mb.forward_dynamics(P, q, nu, Q, g, solver="lu")

@@ -473,23 +473,56 @@ def _fence(a: Array) -> Array:
     return a + 0.0 * a
 
 
+#: Solvers of M ν̇ = Q − h in :func:`forward_dynamics`.
+SOLVERS = ("gauss-jordan", "blocks")
+
+
 def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
-                     payload: Array | float = 0.0, joint_inertia_add: Array | None = None
-                     ) -> Array:
+                     payload: Array | float = 0.0, joint_inertia_add: Array | None = None,
+                     solver: str = "gauss-jordan") -> Array:
     """ν̇ for applied generalised forces Q = [F_b, M_b, τ] (torque-driven joints).
 
-    M by composite bodies and h by one RNEA pass (:func:`mass_and_bias`), then M ν̇ = Q − h
-    by :func:`solve_spd` on the materialised [M | Q − h].
+    M by composite bodies and h by one RNEA pass (:func:`_mass_bias_t`), then M ν̇ = Q − h
+    by one of two exact solvers (``solver``, static), equal to rounding:
+
+    * ``"gauss-jordan"``: :func:`solve_spd` on the materialised 9×9 [M | Q − h]. Fewer,
+      wider XLA kernels: the faster form when XLA:CPU runs the program kernel by kernel
+      (under ``vmap``, batched simulation, a lone ``jit`` call).
+    * ``"blocks"``: by blocks, M = [[A, B], [Bᵀ, D]] with A the 6×6 base block: X = A⁻¹ B
+      and x_r = A⁻¹ r_b in closed form (:func:`_base_solve`), the joint Schur complement
+      S = D − Bᵀ X (3×3, the arm's inertia as seen with the base free; positive definite
+      with M, so no pivoting), q̈ = S⁻¹ (r_q − Bᵀ x_r), a = x_r − X q̈. Less arithmetic
+      (no 9×9 elimination): the faster form inside a loop that XLA:CPU compiles as one
+      function (a single closed-loop run, :mod:`tandemarm._xla`), 2.2 against 4.0 µs per
+      evaluation there, but 12.8 against 7.5 µs run kernel by kernel
+      (``benchmarks/bench_profile_plant.py``).
 
     ``joint_inertia_add`` (3,) [kg m²], optional, is added to the joint diagonal of M: the
     implicit (backward-Euler) treatment of a joint damping b over a step h is
     (M + h b) ν̇ = Q(q̇) − h (see :func:`tandemarm.sim.closed_loop.servo_torque`).
     """
-    M, h = mass_and_bias(params, q, nu, g_b, payload)
-    if joint_inertia_add is not None:
-        M = M + jnp.diag(jnp.concatenate([jnp.zeros(6), jnp.asarray(joint_inertia_add)]))
-    A = _fence(jnp.concatenate([M, (Q - h)[:, None]], axis=1))
-    return solve_spd(A[:, :9], A[:, 9])
+    if solver not in SOLVERS:
+        raise ValueError(f"solver = {solver!r}: allowed {SOLVERS}")
+    if solver == "gauss-jordan":
+        M, h = mass_and_bias(params, q, nu, g_b, payload)
+        if joint_inertia_add is not None:
+            M = M + jnp.diag(jnp.concatenate([jnp.zeros(6), jnp.asarray(joint_inertia_add)]))
+        A = _fence(jnp.concatenate([M, (Q - h)[:, None]], axis=1))
+        return solve_spd(A[:, :9], A[:, 9])
+    Mb, h = _mass_bias_t(params, q, nu, g_b, payload)
+    r = [Q[k] - h[k] for k in range(9)]
+    Ici = _barrier(_icom_inv(Mb))
+    X = [_base_solve(Mb, Ici, Mb.Bv[j], Mb.Bw[j]) for j in range(3)]
+    xr = _base_solve(Mb, Ici, tuple(r[0:3]), tuple(r[3:6]))
+    X, xr = _barrier((tuple(X), xr))
+    add = (0.0, 0.0, 0.0) if joint_inertia_add is None else _t3(joint_inertia_add)
+    S = tuple(tuple(Mb.D[j][k] - _dot(Mb.Bv[j], X[k][0]) - _dot(Mb.Bw[j], X[k][1])
+                    + (add[j] if j == k else 0.0) for k in range(3)) for j in range(3))
+    s = tuple(r[6 + j] - _dot(Mb.Bv[j], xr[0]) - _dot(Mb.Bw[j], xr[1]) for j in range(3))
+    qdd = _barrier(_mvt(_inv3(S), s))
+    a1 = tuple(xr[0][a] - sum(X[k][0][a] * qdd[k] for k in range(3)) for a in range(3))
+    a2 = tuple(xr[1][a] - sum(X[k][1][a] * qdd[k] for k in range(3)) for a in range(3))
+    return _stack((*a1, *a2, *qdd))
 
 
 def forward_dynamics_prescribed(params: Params, q: Array, nu: Array, qdd: Array, W_b: Array,

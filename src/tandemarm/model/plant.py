@@ -145,7 +145,8 @@ def _dynamics(params: Params, x: Array, u: Array, env: Env, joint_mode: str):
 
 
 def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj: Array,
-                       env: Env, joint_mode: str, joint_inertia_add: Array | None = None):
+                       env: Env, joint_mode: str, joint_inertia_add: Array | None = None,
+                       solver: str = "gauss-jordan"):
     if joint_mode not in JOINT_MODES:
         raise ValueError(f"joint_mode = {joint_mode!r}: allowed {JOINT_MODES}")
     if joint_inertia_add is not None and joint_mode != "torque":
@@ -159,7 +160,8 @@ def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj:
     aero = aero_wrench(params, x, omega, delta, env)
     if joint_mode == "torque":
         Q = jnp.concatenate([aero.wrench, uj])
-        nudot = mb.forward_dynamics(params, q, nu, Q, g_b, env.payload, joint_inertia_add)
+        nudot = mb.forward_dynamics(params, q, nu, Q, g_b, env.payload, joint_inertia_add,
+                                    solver)
         tau = uj
     else:
         nudot, tau = mb.forward_dynamics_prescribed(params, q, nu, uj, aero.wrench, g_b,
@@ -179,8 +181,8 @@ def plant(params: Params, x: Array, u: Array, env: Env, joint_mode: str = "torqu
 
 
 def plant_actuated(params: Params, x: Array, omega: Array, delta: Array, uj: Array, env: Env,
-                   joint_mode: str = "torque", joint_inertia_add: Array | None = None
-                   ) -> tuple[Array, Aero, Array]:
+                   joint_mode: str = "torque", joint_inertia_add: Array | None = None,
+                   solver: str = "gauss-jordan") -> tuple[Array, Aero, Array]:
     """(ẋ, aerodynamic breakdown, joint torques [N m]) with the actuators given directly.
 
     ``omega`` (4,) rotor speeds [rad/s] and ``delta`` (2,) vane angles [rad] (e.g. the
@@ -188,9 +190,11 @@ def plant_actuated(params: Params, x: Array, omega: Array, delta: Array, uj: Arr
     or accelerations [rad/s²] by ``joint_mode``. :func:`plant` is this after the mixer.
     ``joint_inertia_add`` (3,) [kg m²] (torque mode only) is added to the joints' diagonal
     of the mass matrix: the implicit treatment of a stiff joint damping in an explicit
-    integrator (:func:`tandemarm.model.multibody.forward_dynamics`).
+    integrator (:func:`tandemarm.model.multibody.forward_dynamics`). ``solver`` (static,
+    torque mode) picks that function's linear solver; both are exact.
     """
-    return _dynamics_actuated(params, x, omega, delta, uj, env, joint_mode, joint_inertia_add)
+    return _dynamics_actuated(params, x, omega, delta, uj, env, joint_mode, joint_inertia_add,
+                              solver)
 
 
 def plant_details(params: Params, x: Array, u: Array, env: Env,

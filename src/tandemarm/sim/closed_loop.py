@@ -233,7 +233,7 @@ class Loop:
         self._run = jax.jit(self._run_batch, static_argnames=("batched",))
 
     # ------------------------------------------------------------------ the scan
-    def _plant_rhs(self, params: Params):
+    def _plant_rhs(self, params: Params, solver: str):
         joint_mode = self.joint_mode
         h = self.ts / self.n_sub
 
@@ -243,12 +243,12 @@ class Loop:
             if joint_mode == "torque":
                 tau, add, _ = servo_torque(params, tau, x[15:18], h)
             return plant_actuated(params, x, omega, delta, tau, Env(wind, links),
-                                  joint_mode, add)[0]
+                                  joint_mode, add, solver)[0]
         return f
 
     def _run_one(self, params: Params, bparams: Mapping[str, Any], x0: Array,
-                 exo: Mapping[str, Array]):
-        f = self._plant_rhs(params)
+                 exo: Mapping[str, Array], solver: str = "blocks"):
+        f = self._plant_rhs(params, solver)
         h = self.ts / self.n_sub
         states0 = {b.name: b.init(params, bparams.get(b.name)) for b in self.blocks}
         layout: list[tuple[str, tuple[int, ...]]] = []  # recorded while tracing the body
@@ -290,9 +290,12 @@ class Loop:
         return jnp.concatenate([x0[None], rows[:, :18]]), sigs, rows[:, 18] > 0.5
 
     def _run_batch(self, params, bparams, x0, exo, batched: bool):
+        # the plant's linear solver by how XLA:CPU runs the loop (multibody.forward_dynamics):
+        # a single run is one function (tandemarm._xla), a batch runs kernel by kernel
         if batched:
-            return jax.vmap(self._run_one, in_axes=(None, 0, 0, 0))(params, bparams, x0, exo)
-        return self._run_one(params, bparams, x0, exo)
+            return jax.vmap(functools.partial(self._run_one, solver="gauss-jordan"),
+                            in_axes=(None, 0, 0, 0))(params, bparams, x0, exo)
+        return self._run_one(params, bparams, x0, exo, solver="blocks")
 
     def run(self, params: Params, bparams: Mapping[str, Any], x0, exo: Mapping[str, Any], *,
             batched: bool = False, check: bool = True) -> LoopResult:

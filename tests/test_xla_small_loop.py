@@ -1,0 +1,74 @@
+"""The XLA:CPU option set on import (tandemarm._xla): a single closed-loop run is compiled as
+one function, a batch is not, and both give the same trajectory."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tandemarm import _xla
+
+_FLAG = f"--xla_backend_extra_options={_xla.SMALL_LOOP_OPTION}={_xla.SMALL_LOOP_BYTES}"
+
+
+def test_configure_adds_the_option_once_and_respects_the_user():
+    env: dict[str, str] = {}
+    _xla.configure(env)
+    assert env["XLA_FLAGS"] == _FLAG
+    assert _xla.small_loop_bytes(env) == _xla.SMALL_LOOP_BYTES
+    _xla.configure(env)  # a second import changes nothing
+    assert env["XLA_FLAGS"] == _FLAG
+    env = {"XLA_FLAGS": "--xla_cpu_enable_fast_math=false"}
+    _xla.configure(env)
+    assert env["XLA_FLAGS"] == "--xla_cpu_enable_fast_math=false " + _FLAG
+    mine = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=64"
+    env = {"XLA_FLAGS": mine}
+    _xla.configure(env)
+    assert env["XLA_FLAGS"] == mine and _xla.small_loop_bytes(env) == 64
+    env = {"TANDEMARM_XLA_SMALL_LOOP": "0"}
+    _xla.configure(env)
+    assert "XLA_FLAGS" not in env and _xla.small_loop_bytes(env) is None
+
+
+def test_the_option_is_in_effect_in_this_process():
+    assert _xla.small_loop_bytes() == _xla.SMALL_LOOP_BYTES
+
+
+@pytest.mark.slow
+def test_single_run_is_one_function_batch_is_not_and_they_agree(params):
+    """A single run's loop compiles to one call (XLA's ``xla_cpu_small_call``), a batch of 8
+    to kernels; the same inputs give the same trajectory both ways (the two differ in how
+    XLA runs them and in the plant's exact linear solver, multibody.forward_dynamics)."""
+    import jax
+    import jax.numpy as jnp
+
+    from tandemarm.control.composite import design_composite
+    from tandemarm.sim.closed_loop import composite_block_params, composite_loop
+    from tandemarm.sim.scenarios import build_scenario
+
+    design = design_composite(params, "ours")
+    run = build_scenario("2", params, ts=design.ts).runs[0]
+    n = 300
+    exo = {"p_ref": run.p_ref[:n], "q_ref": run.q_ref[:n], "payload": run.payload[:n],
+           "payload_est": run.payload_est[:n], "wind": run.wind[:n],
+           "noise": np.zeros((n, 18))}
+    loop = composite_loop(design.ts)
+    bp = composite_block_params(design, adaptive=True)
+    exo_j = {k: jnp.asarray(v, dtype=float) for k, v in exo.items()}
+    x0 = jnp.asarray(design.x_trim)
+    single = loop._run.lower(params, bp, x0, exo_j, batched=False).compile().as_text()
+    assert "xla_cpu_small_call" in single
+    nb = 8
+    bpb = jax.tree.map(lambda a: jnp.stack([jnp.asarray(a)] * nb), bp)
+    exob = {k: np.stack([v] * nb) for k, v in exo.items()}
+    x0b = np.stack([design.x_trim] * nb)
+    batch = loop._run.lower(params, bpb, jnp.asarray(x0b),
+                            {k: jnp.asarray(v) for k, v in exob.items()},
+                            batched=True).compile().as_text()
+    assert "xla_cpu_small_call" not in batch
+    a = loop.run(params, bp, design.x_trim, exo)
+    b = loop.run(params, bpb, x0b, exob, batched=True)
+    moved = np.ptp(a.x[:, 12:15], axis=0).max()
+    assert moved > 0.1  # the arm moves: the joint solve is exercised
+    for j in range(nb):
+        np.testing.assert_allclose(b.x[j], a.x, rtol=0, atol=1e-9)
