@@ -32,6 +32,23 @@ def test_configure_adds_the_option_once_and_respects_the_user():
 
 def test_the_option_is_in_effect_in_this_process():
     assert _xla.small_loop_bytes() == _xla.SMALL_LOOP_BYTES
+    assert _xla.in_effect()
+
+
+def test_option_set_after_jax_started_is_reported_not_in_effect():
+    """JAX reads XLA_FLAGS once, when it creates its backends: importing tandemarm after a
+    JAX computation cannot change them, and the closed loop must know (it picks the plant's
+    solver by it)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import jax.numpy as jnp; jnp.ones(2) + 1; import tandemarm; "
+            "from tandemarm import _xla; print(_xla.in_effect())")
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS",)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out[-1] == "False"
 
 
 @pytest.mark.slow

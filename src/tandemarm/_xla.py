@@ -25,7 +25,7 @@ from __future__ import annotations
 import os
 import re
 
-__all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "configure", "small_loop_bytes"]
+__all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "configure", "in_effect", "small_loop_bytes"]
 
 #: XLA:CPU's name for the per-iteration byte bound below which a loop is one function.
 SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
@@ -38,10 +38,25 @@ SMALL_LOOP_BYTES = 300_000
 
 _ENV_SWITCH = "TANDEMARM_XLA_SMALL_LOOP"
 
+#: Whether JAX had created its backends before :func:`configure` ran (then the option, set
+#: too late, is not in effect in this process).
+_LATE = False
+
+
+def _backends_exist() -> bool:
+    import sys
+
+    xb = sys.modules.get("jax._src.xla_bridge")
+    check = getattr(xb, "backends_are_initialized", None)
+    return bool(check()) if check is not None else False
+
 
 def configure(environ: dict | None = None) -> None:
     """Add the option to ``XLA_FLAGS`` (module docstring); a no-op if the user set theirs."""
+    global _LATE
     env = os.environ if environ is None else environ
+    if environ is None:
+        _LATE = _backends_exist()
     if env.get(_ENV_SWITCH, "1").strip() == "0":
         return
     flags = env.get("XLA_FLAGS", "")
@@ -60,3 +75,11 @@ def small_loop_bytes(environ: dict | None = None) -> int | None:
     env = os.environ if environ is None else environ
     m = re.search(SMALL_LOOP_OPTION + r"=(\d+)", env.get("XLA_FLAGS", ""))
     return int(m.group(1)) if m else None
+
+
+def in_effect() -> bool:
+    """Whether this process's JAX CPU backend runs with a raised small-loop threshold: the
+    option is in ``XLA_FLAGS`` (ours or the user's) and was there before JAX created its
+    backends. The closed loop picks the plant's solver by it."""
+    b = small_loop_bytes()
+    return b is not None and b > 1024 and not _LATE

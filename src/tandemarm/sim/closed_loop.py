@@ -79,6 +79,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from tandemarm import _xla
 from tandemarm.model.multibody import link_inertias
 from tandemarm.model.plant import STATE_NAMES, Env, mixer, plant_actuated
 from tandemarm.params import Params
@@ -291,11 +292,14 @@ class Loop:
 
     def _run_batch(self, params, bparams, x0, exo, batched: bool):
         # the plant's linear solver by how XLA:CPU runs the loop (multibody.forward_dynamics):
-        # a single run is one function (tandemarm._xla), a batch runs kernel by kernel
+        # a single run with one plant step per sample is one function (tandemarm._xla), a
+        # batch (or a longer body) runs kernel by kernel
         if batched:
             return jax.vmap(functools.partial(self._run_one, solver="gauss-jordan"),
                             in_axes=(None, 0, 0, 0))(params, bparams, x0, exo)
-        return self._run_one(params, bparams, x0, exo, solver="blocks")
+        one_function = self.n_sub == 1 and _xla.in_effect()
+        return self._run_one(params, bparams, x0, exo,
+                             solver="blocks" if one_function else "gauss-jordan")
 
     def run(self, params: Params, bparams: Mapping[str, Any], x0, exo: Mapping[str, Any], *,
             batched: bool = False, check: bool = True) -> LoopResult:
