@@ -4,7 +4,10 @@ Each part runs ``--evals`` times inside one ``lax.scan`` (no dispatch overhead; 
 on the carry, so nothing is hoisted), all parts compiled first and then timed interleaved, best
 of ``--repeat`` (the machine is shared: compare rows of one run, not across runs). "kernels" is
 the number of fused XLA kernels in the compiled program (``compiled.as_text()``), which sets the
-single-trajectory time. Nothing is asserted, nothing is written.
+single-trajectory time when XLA runs kernel by kernel. With tandemarm's XLA:CPU option (on by
+default, :mod:`tandemarm._xla`) these small scans compile as one function and the figures are
+arithmetic; run with ``TANDEMARM_XLA_SMALL_LOOP=0`` for the kernel-by-kernel figures. Nothing
+is asserted, nothing is written.
 
     python benchmarks/bench_profile_plant.py [--evals 2000] [--repeat 7]
 """
@@ -63,6 +66,11 @@ def main() -> None:
         q, nu, g = split(x)
         return pad(mb.forward_dynamics(p, q, nu, jnp.concatenate([x[:6], u[4:7]]), g))
 
+    def fdb(x, u):
+        q, nu, g = split(x)
+        return pad(mb.forward_dynamics(p, q, nu, jnp.concatenate([x[:6], u[4:7]]), g,
+                                       solver="blocks"))
+
     def fdp(x, u):
         q, nu, g = split(x)
         return pad(mb.forward_dynamics_prescribed(p, q, nu, u[4:7], x[:6], g)[0])
@@ -77,6 +85,7 @@ def main() -> None:
         "M, h (composite bodies)": mh(mb.mass_and_bias),
         "M, h (RNEA, 10 directions)": mh(mb._mass_and_bias_rnea),
         "forward dynamics (torque)": fd,
+        "forward dynamics (torque, blocks)": fdb,
         "forward dynamics (prescribed)": fdp,
         "aero wrench (ducts, vanes)": lambda x, u: pad(
             aero_wrench(p, x, *mixer(p, u[:4]), env).wrench),
