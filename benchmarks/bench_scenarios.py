@@ -67,7 +67,11 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             path = os.path.join(tmp, "rows.json")
             env = dict(os.environ, TANDEMARM_XLA_SMALL_LOOP="0")
-            env.pop("XLA_FLAGS", None)
+            # drop the option this process's import added, keep any other XLA flags
+            from tandemarm._xla import SMALL_LOOP_BYTES, SMALL_LOOP_OPTION
+
+            ours = f"--xla_backend_extra_options={SMALL_LOOP_OPTION}={SMALL_LOOP_BYTES}"
+            env["XLA_FLAGS"] = env.get("XLA_FLAGS", "").replace(ours, "").strip()
             print("closed loop alone with the XLA option off (child process) ...", flush=True)
             subprocess.run([sys.executable, __file__, "--loop-only", "--json", path,
                             "--repeat", str(args.repeat), "--threads", args.threads],

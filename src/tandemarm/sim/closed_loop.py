@@ -248,7 +248,7 @@ class Loop:
         return f
 
     def _run_one(self, params: Params, bparams: Mapping[str, Any], x0: Array,
-                 exo: Mapping[str, Array], solver: str = "blocks"):
+                 exo: Mapping[str, Array], solver: str):
         f = self._plant_rhs(params, solver)
         h = self.ts / self.n_sub
         states0 = {b.name: b.init(params, bparams.get(b.name)) for b in self.blocks}
