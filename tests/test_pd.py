@@ -68,3 +68,24 @@ def test_tuned_pd_on_the_hinf_design_is_within_bounds():
         assert np.all(peak_command(tuned.system, i) <= u_max * 1.05)
         # better ITAE than the printed gains (which it starts from)
         assert m.itae <= step_metrics(printed, i).itae + 1e-9
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2, 3])
+def test_block_step_recursion_matches_python_control(gains, axis):
+    """The blocked step recursion of the tuning against control.step_response (sequential
+    matrix-exponential recursion), all eight outputs, and the metrics built on it."""
+    from tandemarm.control.pd import _step_response
+
+    Kb, Kf = gains
+    sys = outer_closed_loop(pub.A, pub.B, pub.C, Kb, Kf, [1.4, 1.1, 1.3, 1.3],
+                            [0.4, 0.3, 0.0, 0.0])
+    for n in (2, 33, 34, 1501):  # shorter than, equal to and beyond one block
+        t = np.linspace(0.0, 15.0, n)
+        ref = np.asarray(control.step_response(sys, T=t, input=axis).outputs).reshape(8, -1)
+        y = _step_response(sys.A, sys.B, sys.C, sys.D, axis, t)
+        np.testing.assert_allclose(y, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    m = step_metrics(sys, axis, 15.0, 1501)
+    e = 1.0 - ref[axis]
+    assert m.itae == pytest.approx(np.trapezoid(t * np.abs(e), t), rel=1e-10)
+    np.testing.assert_allclose(peak_command(sys, axis), np.abs(ref[4:8]).max(axis=1),
+                               rtol=1e-12)

@@ -208,11 +208,12 @@ def _cmd_design(args: argparse.Namespace) -> int:
     print("tuning the outer PD loop on x, y, z, psi (ITAE, overshoot and effort bounds) ...",
           flush=True)
     outer = tune_pd(A, B, published.C, res.Kb, res.Kf)
+    composite = None
     if args.model == "ours":  # cache it as the composite design the scenarios fly
         from tandemarm.control.composite import design_composite
 
-        design_composite(params, "ours", n_starts=args.starts, seed=args.seed, hinf=res,
-                         outer=outer)
+        composite = design_composite(params, "ours", n_starts=args.starts, seed=args.seed,
+                                     hinf=res, outer=outer)
     summary = {
         "outer_pd": {"axes": AXES, "kp": outer.kp, "kd": outer.kd, "tau_d_s": outer.tau_d,
                      "step": {a: vars(m) for a, m in outer.metrics.items()}},
@@ -230,6 +231,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(_jsonable(summary), indent=2))
+    if composite is not None:  # with the L1 loop: what `tandemarm reproduce` flies
+        out.with_suffix(".composite.json").write_text(composite.to_json())
     print(f"gamma = {res.gamma:.4f} (full-order bound {res.gamma_full:.4f}, ratio "
           f"{res.ratio:.4f}); {res.time_s:.1f} s")
     for k, v in res.norms.items():
@@ -357,49 +360,10 @@ def _jsonable(x):
     return x
 
 
-REFERENCE_TRIMS = (  # (posture [deg], payload [kg]) reported by `reproduce`
-    ((0.0, 90.0, 0.0), 0.0),
-    ((0.0, 90.0, 0.0), 0.1),
-    ((0.0, 90.0, 0.0), 0.5),
-    ((0.0, 60.0, -30.0), 0.0),
-    ((30.0, 90.0, -45.0), 0.1),
-)
-
-
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from tandemarm.params import load_params
-    from tandemarm.trim import hover_trim
+    from tandemarm.reproduce import reproduce
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    params = load_params(args.config)
-    records = []
-    t0 = time.perf_counter()
-    for k, (q, m) in enumerate(REFERENCE_TRIMS, 1):
-        print(f"[{k}/{len(REFERENCE_TRIMS)}] trim at posture {q} deg, payload {m} kg",
-              flush=True)
-        tr = hover_trim(params, np.radians(q), m)
-        rec = _trim_record(tr, params)
-        records.append(rec)
-        _print_trim(rec)
-    path = out / "trim.json"
-    path.write_text(json.dumps(records, indent=2))
-    print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)", flush=True)
-    print("== audit of the printed matrices and of our model against eq. (19) ==", flush=True)
-    _cmd_audit(argparse.Namespace(config=args.config, out=str(out / "audit"),
-                                  no_calibrate=False))
-    for model in ("published", "ours"):
-        print(f"== control design on the {model} model ==", flush=True)
-        _cmd_design(argparse.Namespace(model=model, config=args.config, starts=10, seed=0,
-                                       out=str(out / f"controller_{model}.json")))
-    print("== closed-loop scenarios 1, 2, 3.1-3.3 (section 4), BC and AC ==", flush=True)
-    from tandemarm.sim.scenarios import SCENARIOS, run_scenarios
-
-    results = run_scenarios(SCENARIOS, params, controllers=("bc", "ac"), gains="ours",
-                            seed=0, progress=lambda s: print(f"  {s}", flush=True))
-    _write_scenarios(results, out / "scenarios")
-    print(f"done in {time.perf_counter() - t0:.1f} s; outputs under {out}/")
-    return 0
+    return reproduce(args.config, args.out, jobs=args.jobs)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -428,10 +392,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/controller.json", help="controller file to write")
     p.set_defaults(fn=_cmd_design)
-    p = sub.add_parser("reproduce", help="the main job: everything reproduced so far, to files "
-                                         "(trims, audit, designs)")
+    p = sub.add_parser("reproduce", help="the main job: trims, audit, both designs and the "
+                                         "section-4 scenarios, to files")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
     p.add_argument("--out", default="out", help="output directory (default: out/)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="worker processes (default: one per core, at most 3; 1 runs every "
+                        "stage in this process)")
     p.set_defaults(fn=_cmd_reproduce)
     p = sub.add_parser("identify", help="closed-loop frequency-domain identification of the "
                                         "hover model on simulated flight tests (eqs 18-20)")

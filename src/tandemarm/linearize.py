@@ -12,13 +12,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tandemarm.model.plant import Env, plant
 from tandemarm.params import Params
-from tandemarm.trim import Trim, hover_trim
+from tandemarm.trim import Trim, hover_trim, point_jacobians
 
 __all__ = ["INPUT_NAMES", "STATE_NAMES", "HoverModel", "linearize_hover"]
 
@@ -50,16 +48,6 @@ class HoverModel:
                           outputs=list(STATE_NAMES), name="tandemarm_hover")
 
 
-@jax.jit
-def _jacobians(params: Params, x: jnp.ndarray, u: jnp.ndarray, payload: jnp.ndarray):
-    env = Env(jnp.zeros(3), payload)
-
-    def f(xx, uu):
-        return plant(params, xx, uu, env, "prescribed")
-
-    return jax.jacfwd(f, argnums=(0, 1))(x, u)
-
-
 def linearize_hover(params: Params, q: np.ndarray | None = None, payload: float = 0.0,
                     trim: Trim | None = None) -> HoverModel:
     """Jacobians of eq. (17) at the hover trim for arm posture ``q`` [rad] and ``payload`` [kg].
@@ -69,7 +57,7 @@ def linearize_hover(params: Params, q: np.ndarray | None = None, payload: float 
     tr = trim if trim is not None else hover_trim(params, q, payload)
     x = jnp.asarray(tr.x)
     u = jnp.concatenate([jnp.asarray(tr.ub), jnp.zeros(3)])  # joints held: q̈ = 0
-    Jx, Ju = _jacobians(params, x, u, jnp.asarray(tr.payload, dtype=float))
+    *_, Jx, Ju = point_jacobians(params, x, u, jnp.asarray(tr.payload, dtype=float))
     Jx, Ju = np.asarray(Jx), np.asarray(Ju)
     A = Jx[np.ix_(_IDX, _IDX)]
     B = Ju[np.ix_(_IDX, np.arange(4))]

@@ -44,26 +44,24 @@ class Trim:
     limits: tuple[str, ...]  # actuator limits the trim exceeds (empty when within all)
 
 
-def _residual(params: Params, z, q, payload):
-    x = hover_state(params, q).at[3].set(z[4]).at[4].set(z[5])
-    u = jnp.concatenate([z[0:4], jnp.zeros(3)])
-    xdot, _, _ = plant_details(params, x, u, Env(jnp.zeros(3), payload), "prescribed")
-    return xdot[6:12]
-
-
 @jax.jit
-def _res_jac(params: Params, z, q, payload):
-    def f(zz):
-        r = _residual(params, zz, q, payload)
-        return r, r
+def point_jacobians(params: Params, x, u, payload):
+    """(ẋ, aerodynamic breakdown, joint torques [N m], ∂ẋ/∂x (18, 18), ∂ẋ/∂u (18, 7)) of the
+    plant at state ``x`` and input ``u`` (joints held by their servos, "prescribed" mode, no
+    wind, grasped ``payload`` [kg]); exact forward-mode Jacobians.
 
-    J, r = jax.jacfwd(f, has_aux=True)(z)
-    return r, J
+    One compiled function serves the Newton steps of :func:`hover_trim` (whose residual
+    Jacobian is a sub-block) and the hover linearisation of eqs 16–17
+    (:func:`tandemarm.linearize.linearize_hover`).
+    """
+    env = Env(jnp.zeros(3), payload)
 
+    def f(xx, uu):
+        out = plant_details(params, xx, uu, env, "prescribed")
+        return out[0], out
 
-@jax.jit
-def _details(params: Params, x, u, payload):
-    return plant_details(params, x, u, Env(jnp.zeros(3), payload), "prescribed")
+    (jx, ju), (xdot, aero, tau) = jax.jacfwd(f, argnums=(0, 1), has_aux=True)(x, u)
+    return xdot, aero, tau, jx, ju
 
 
 @jax.jit
@@ -121,27 +119,33 @@ def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0
     if not 0.0 <= float(payload) <= float(params.arm.payload_max) + 1e-12:
         raise TrimError(f"payload = {payload:g} kg outside [0, {params.arm.payload_max:g}] kg")
     W = float((params.vehicle.mass + np.sum(params.arm.link_mass) + payload) * params.env.g)
-    z = jnp.zeros(6).at[0].set(_seed_speed(params, W) / float(params.mixer.omega_alt))
+    z = np.zeros(6)
+    z[0] = _seed_speed(params, W) / float(params.mixer.omega_alt)
+    x = np.asarray(hover_state(params, qq), dtype=float).copy()
+    u = np.zeros(7)
     res = np.inf
     for it in range(1, max_iter + 1):  # noqa: B007 (it is reported)
-        r, J = _res_jac(params, z, qq, pl)
-        res = float(jnp.max(jnp.abs(r)))
+        x[3], x[4] = z[4], z[5]
+        u[0:4] = z[0:4]
+        xdot, aero, tau, jx, ju = point_jacobians(params, x.copy(), u.copy(), pl)
+        # residual: body accelerations; unknowns z = [u_b, φ, θ]
+        r = np.asarray(xdot)[6:12]
+        J = np.hstack([np.asarray(ju)[6:12, 0:4], np.asarray(jx)[6:12, 3:5]])
+        res = float(np.max(np.abs(r)))
         if res < tol:
             break
-        step = jnp.linalg.solve(J, r)
+        step = np.linalg.solve(J, r)
         # damp steps that would tilt by more than 0.3 rad or change u by more than 0.5
-        s = jnp.maximum(1.0, jnp.max(jnp.abs(step) / jnp.array([0.5, 0.5, 0.5, 0.5, 0.3, 0.3])))
+        s = max(1.0, float(np.max(np.abs(step) / np.array([0.5, 0.5, 0.5, 0.5, 0.3, 0.3]))))
         z = z - step / s
     else:
         raise TrimError(f"hover trim did not converge: residual {res:.3g} after {max_iter} "
                         f"iterations (weight {W:.1f} N, posture {np.degrees(qq)} deg)")
-    x = np.asarray(hover_state(params, qq).at[3].set(z[4]).at[4].set(z[5]))
-    u0 = jnp.concatenate([z[0:4], jnp.zeros(3)])
-    _, aero, tau = _details(params, jnp.asarray(x), u0, pl)
-    u = np.concatenate([np.asarray(z[0:4]), np.asarray(tau)])
+    tau = np.asarray(tau)
+    u = np.concatenate([z[0:4], tau])
     return Trim(limits=_limits(params, np.asarray(aero.omega), np.asarray(aero.delta),
                                np.asarray(tau)),
-                x=x, u=u, ub=np.asarray(z[0:4]), omega=np.asarray(aero.omega),
+                x=x, u=u, ub=z[0:4].copy(), omega=np.asarray(aero.omega),
                 delta=np.asarray(aero.delta), thrust=np.asarray(aero.thrust),
                 power=float(aero.power), joint_torque=np.asarray(tau), residual=res,
                 iterations=it, payload=float(payload))

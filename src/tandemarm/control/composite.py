@@ -49,7 +49,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["GAINS", "CompositeDesign", "design_cache_dir", "design_composite"]
+__all__ = ["GAINS", "CompositeDesign", "design_cache_dir", "design_composite",
+           "placeholder_design"]
 
 GAINS = ("ours", "paper")
 L1_GAMMA = 1000.0  # adaptive gain Γ, eq. (56)
@@ -171,7 +172,6 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
     CompositeDesign
     """
     from tandemarm import published as pub
-    from tandemarm.control import l1
     from tandemarm.control.hinf import paper_disturbance_matrix, synthesize
     from tandemarm.control.pd import TAU_D, tune_pd
     from tandemarm.linearize import linearize_hover
@@ -215,6 +215,27 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
         Kb, Kf = np.asarray(pub.KB), pub.kf_variant("swap_columns_13")
         kp, kd, tau_d = np.asarray(pub.PD_KP), np.asarray(pub.PD_KD), TAU_D
     say("L1 adaptive loop (eqs 29-56) on the inner loop")
+    info["trim_limits"] = list(lin.trim.limits)
+    des = _assemble(params, gains, ts, A, B, Kb, Kf, kp, kd, tau_d, np.asarray(lin.trim.x, float),
+                    np.asarray(lin.trim.ub, float), info, l1_gamma, l1_extra_order,
+                    l1_extra_pole)
+    if cache:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(des.to_json())
+            tmp.replace(path)
+        except OSError:
+            pass
+    return des
+
+
+def _assemble(params, gains, ts, A, B, Kb, Kf, kp, kd, tau_d, x_trim, ub_trim, info,
+              l1_gamma, l1_extra_order, l1_extra_pole) -> CompositeDesign:
+    """The L1 loop on the inner loop ``A, B, K_b, K_f`` and the design object."""
+    from tandemarm import published as pub
+    from tandemarm.control import l1
+
     # The L1 loop's nominal model has eq. (19)'s structure in the u, v rows: u̇, v̇ depend on
     # u, v, w and the attitude only, not on the rates or on u_b directly. Our plant has such
     # terms (the vanes' side force B(v, u_rol) ≈ −1.37 m/s², B(u, u_pit) ≈ −0.29, rate
@@ -240,22 +261,36 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
                A_ad=d.A, B_ad=d.B)  # the nominal continuous-time loop (29), for analysis
     info.update(l1_theta_max=bound.theta_max, l1_gamma=l1_gamma, l1_extra_order=l1_extra_order,
                 l1_extra_pole=l1_extra_pole,
-                inner_poles=np.linalg.eigvals(loop.A), trim_limits=list(lin.trim.limits))
-    des = CompositeDesign(gains=gains, ts=ts, A=np.asarray(A), B=np.asarray(B),
-                          C=np.asarray(pub.C), Kb=np.asarray(Kb), Kf=np.asarray(Kf),
-                          kp=np.asarray(kp, float), kd=np.asarray(kd, float),
-                          tau_d=float(tau_d), x_trim=np.asarray(lin.trim.x, float),
-                          ub_trim=np.asarray(lin.trim.ub, float), l1=l1d,
-                          info=_jsonable_info(info))
-    if cache:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(des.to_json())
-            tmp.replace(path)
-        except OSError:
-            pass
-    return des
+                inner_poles=np.linalg.eigvals(loop.A))
+    return CompositeDesign(gains=gains, ts=ts, A=np.asarray(A), B=np.asarray(B),
+                           C=np.asarray(pub.C), Kb=np.asarray(Kb), Kf=np.asarray(Kf),
+                           kp=np.asarray(kp, float), kd=np.asarray(kd, float),
+                           tau_d=float(tau_d), x_trim=x_trim, ub_trim=ub_trim, l1=l1d,
+                           info=_jsonable_info(info))
+
+
+def placeholder_design(params=None, *, ts: float | None = None, l1_gamma: float = L1_GAMMA,
+                       l1_extra_order: int = L1_EXTRA_ORDER,
+                       l1_extra_pole: float = L1_EXTRA_POLE) -> CompositeDesign:
+    """A design with the structure of every :func:`design_composite` result for these
+    options (array shapes, the L1 loop's static fields), built in milliseconds from the
+    printed matrices (eqs 19, 28) with a zero trim: no trim, no synthesis.
+
+    Its values are not a controller of our plant. It exists to compile a closed loop ahead
+    of the design it will fly (:func:`tandemarm.sim.scenarios.compile_scenarios`): a
+    compiled program depends on shapes only.
+    """
+    from tandemarm import published as pub
+    from tandemarm.control.pd import TAU_D
+    from tandemarm.params import load_params
+
+    params = load_params() if params is None else params
+    ts = float(params.sensor.sample_time if ts is None else ts)
+    return _assemble(params, "paper", ts, np.asarray(pub.A), np.asarray(pub.B),
+                     np.asarray(pub.KB), pub.kf_variant("swap_columns_13"),
+                     np.asarray(pub.PD_KP), np.asarray(pub.PD_KD), TAU_D, np.zeros(18),
+                     np.zeros(4), {"placeholder": True}, l1_gamma, l1_extra_order,
+                     l1_extra_pole)
 
 
 def _jsonable_info(info: dict) -> dict:

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
+import scipy.linalg
 import scipy.optimize
 
 __all__ = ["AXES", "OuterLoop", "StepMetrics", "outer_closed_loop", "peak_command",
@@ -58,13 +59,8 @@ class OuterLoop:
     system: control.StateSpace  # p_ref (4) → [p (4), Δu_b (4)]
 
 
-def outer_closed_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, Kb: np.ndarray,
-                      Kf: np.ndarray, kp, kd, tau_d: float = TAU_D) -> control.StateSpace:
-    """Linear closed loop p_ref → [p = (x y z ψ), Δu_b] of inner loop (eq. 24) and outer PD.
-
-    ``A, B`` are the 9-state hover model (x_b = [u v w p q r φ θ ψ]); ``C`` selects
-    y_b = [u v w r]. States: x_b (9), earth position (3), PD filter states (4).
-    """
+def _outer_abcd(A, B, C, Kb, Kf, kp, kd, tau_d: float):
+    """Arrays (A, B, C, D) of :func:`outer_closed_loop`."""
     A, B, C = np.asarray(A, float), np.asarray(B, float), np.asarray(C, float)
     kp, kd = np.asarray(kp, float) * np.ones(4), np.asarray(kd, float) * np.ones(4)
     if tau_d <= 0:
@@ -96,25 +92,79 @@ def outer_closed_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, Kb: np.ndarra
     Bcl = np.vstack([B12 @ Ku_r, np.zeros((4, 4))])
     Ccl = np.vstack([np.hstack([Mpos, np.zeros((4, 4))]), np.hstack([Ku_X, Ku_z])])
     Dcl = np.vstack([np.zeros((4, 4)), Ku_r])
-    return control.ss(Acl, Bcl, Ccl, Dcl, inputs=[f"{a}_ref" for a in AXES],
+    return Acl, Bcl, Ccl, Dcl
+
+
+def outer_closed_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, Kb: np.ndarray,
+                      Kf: np.ndarray, kp, kd, tau_d: float = TAU_D) -> control.StateSpace:
+    """Linear closed loop p_ref → [p = (x y z ψ), Δu_b] of inner loop (eq. 24) and outer PD.
+
+    ``A, B`` are the 9-state hover model (x_b = [u v w p q r φ θ ψ]); ``C`` selects
+    y_b = [u v w r]. States: x_b (9), earth position (3), PD filter states (4).
+    """
+    return control.ss(*_outer_abcd(A, B, C, Kb, Kf, kp, kd, tau_d),
+                      inputs=[f"{a}_ref" for a in AXES],
                       outputs=[*AXES, "u_alt", "u_rol", "u_pit", "u_yaw"],
                       name="outer_loop")
+
+
+_BLOCK = 32  # samples per block of the step recursion (:func:`_step_response`)
+
+
+def _step_response(A, B, C, D, axis: int, t: np.ndarray) -> np.ndarray:
+    """All outputs (ny, len(t)) of a unit step on input ``axis`` from rest, on the uniform
+    grid ``t`` (t[0] = 0): exact for the held input (x_{k+1} = A_d x_k + g with
+    [A_d g] from exp([[A, b], [0, 0]] dt), what ``control.step_response`` computes).
+
+    With x_0 = 0 the recursion gives x_{k+m} = A_dᵐ x_k + x_m, so after the first ``_BLOCK``
+    steps the samples are filled a block at a time (one matrix product per block instead
+    of one Python-level step per sample, ~50× faster than ``control.step_response``; the
+    two agree to rounding, tests/test_pd.py).
+    """
+    A, B, C, D = (np.asarray(M, float) for M in (A, B, C, D))
+    n, N = A.shape[0], len(t)
+    dt = float(t[1] - t[0])
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A * dt
+    M[:n, n] = B[:, axis] * dt
+    E = scipy.linalg.expm(M)
+    Ad, g = E[:n, :n], E[:n, n]
+    X = np.zeros((N, n))
+    m = min(_BLOCK, N - 1)
+    for k in range(1, m + 1):
+        X[k] = Ad @ X[k - 1] + g
+    if m < N - 1:
+        P = np.linalg.matrix_power(Ad, m).T
+        for s in range(m + 1, N, m):
+            e = min(s + m, N)
+            X[s:e] = X[s - m:e - m] @ P + X[m]
+    return (X @ C.T + D[:, axis]).T
+
+
+def _abcd(sys) -> tuple[np.ndarray, ...]:
+    return tuple(np.asarray(M, float) for M in (sys.A, sys.B, sys.C, sys.D))
 
 
 def peak_command(sys: control.StateSpace, axis: int, t_final: float = 15.0,
                  n: int = 1501) -> np.ndarray:
     """Peak |Δu_b| (4,) over a unit step of ``axis`` (outputs 4..7 of the closed loop)."""
-    t = np.linspace(0.0, t_final, n)
-    out = np.asarray(control.step_response(sys, T=t, input=axis).outputs)
-    return np.abs(out[4:8].reshape(4, -1)).max(axis=1)
+    y = _step_response(*_abcd(sys), axis, np.linspace(0.0, t_final, n))
+    return _peaks(y)
+
+
+def _peaks(y: np.ndarray) -> np.ndarray:
+    return np.abs(y[4:8]).max(axis=1)
 
 
 def step_metrics(sys: control.StateSpace, axis: int, t_final: float = 15.0,
                  n: int = 3001) -> StepMetrics:
     """Unit step of input ``axis`` → output ``axis`` of ``sys``."""
     t = np.linspace(0.0, t_final, n)
-    resp = control.step_response(sys, T=t, input=axis, output=axis)
-    y = np.asarray(resp.outputs).reshape(-1)
+    return _metrics(t, _step_response(*_abcd(sys), axis, t)[axis])
+
+
+def _metrics(t: np.ndarray, y: np.ndarray) -> StepMetrics:
+    n = len(t)
     if not np.all(np.isfinite(y)) or np.abs(y).max() > 1e6:
         return StepMetrics(np.inf, np.inf, np.inf, np.inf, np.inf)
     e = 1.0 - y
@@ -142,15 +192,17 @@ def tune_pd(A, B, C, Kb, Kf, *, tau_d: float = TAU_D, max_overshoot: float = 2.0
     penalised; an unstable loop is rejected.
     """
     kp, kd = np.array(kp0, float), np.array(kd0, float)
+    t = np.linspace(0.0, t_final, 1501)
 
     def cost(z, i):
         kpi, kdi = kp.copy(), kd.copy()
         kpi[i], kdi[i] = np.clip(z, [bounds[0][0], bounds[1][0]], [bounds[0][1], bounds[1][1]])
-        sys = outer_closed_loop(A, B, C, Kb, Kf, kpi, kdi, tau_d)
-        if np.linalg.eigvals(sys.A).real.max() >= 0:
+        abcd = _outer_abcd(A, B, C, Kb, Kf, kpi, kdi, tau_d)
+        if np.linalg.eigvals(abcd[0]).real.max() >= 0:
             return 1e6
-        m = step_metrics(sys, i, t_final, 1501)
-        excess = np.maximum(peak_command(sys, i, t_final) / np.asarray(u_max) - 1.0, 0.0)
+        y = _step_response(*abcd, i, t)  # one simulation gives the metrics and the peaks
+        m = _metrics(t, y[i])
+        excess = np.maximum(_peaks(y) / np.asarray(u_max) - 1.0, 0.0)
         return (m.itae + 10.0 * max(0.0, m.overshoot_pct - max_overshoot) ** 2
                 + 100.0 * float(excess @ excess))
 

@@ -301,6 +301,31 @@ class Loop:
         return self._run_one(params, bparams, x0, exo,
                              solver="blocks" if one_function else "gauss-jordan")
 
+    def _inputs(self, x0, exo: Mapping[str, Any], batched: bool):
+        missing = sorted(set(self.exogenous) - set(exo))
+        extra = sorted(set(exo) - set(self.exogenous))
+        if missing or extra:
+            raise WiringError(f"exogenous signals: missing {missing}, unexpected {extra}; "
+                              f"expected {sorted(self.exogenous)}")
+        lead = 1 if batched else 0
+        lengths = {k: np.shape(v)[lead] for k, v in exo.items()}
+        if len(set(lengths.values())) != 1:
+            raise WiringError(f"exogenous signals differ in length (samples): {lengths}")
+        n = next(iter(lengths.values()))
+        exo_j = {k: jnp.asarray(v, dtype=float) for k, v in exo.items()}
+        return exo_j, jnp.asarray(x0, dtype=float), n
+
+    def compile(self, params: Params, bparams: Mapping[str, Any], x0, exo: Mapping[str, Any],
+                *, batched: bool = False):
+        """Compile :meth:`run` for inputs shaped like these (their values are not used) and
+        keep the program: a later :meth:`run` on inputs of the same shapes and structure
+        starts at once. Returns the shapes of the outputs ``(x, signals, ok)``
+        (``jax.ShapeDtypeStruct``)."""
+        exo_j, x0, _ = self._inputs(x0, exo, batched)
+        lowered = self._run.lower(params, bparams, x0, exo_j, batched=batched)
+        lowered.compile()
+        return lowered.out_info
+
     def run(self, params: Params, bparams: Mapping[str, Any], x0, exo: Mapping[str, Any], *,
             batched: bool = False, check: bool = True) -> LoopResult:
         """Simulate; ``exo[name]`` has one row per sample (a leading batch axis if batched).
@@ -324,18 +349,7 @@ class Loop:
         -------
         LoopResult
         """
-        missing = sorted(set(self.exogenous) - set(exo))
-        extra = sorted(set(exo) - set(self.exogenous))
-        if missing or extra:
-            raise WiringError(f"exogenous signals: missing {missing}, unexpected {extra}; "
-                              f"expected {sorted(self.exogenous)}")
-        lead = 1 if batched else 0
-        lengths = {k: np.shape(v)[lead] for k, v in exo.items()}
-        if len(set(lengths.values())) != 1:
-            raise WiringError(f"exogenous signals differ in length (samples): {lengths}")
-        n = next(iter(lengths.values()))
-        exo_j = {k: jnp.asarray(v, dtype=float) for k, v in exo.items()}
-        x0 = jnp.asarray(x0, dtype=float)
+        exo_j, x0, n = self._inputs(x0, exo, batched)
         xs, sigs, oks = self._run(params, bparams, x0, exo_j, batched=batched)
         signals = {k: np.asarray(v, dtype=float) for k, v in exo.items()}
         signals.update({k: np.asarray(v) for k, v in sigs.items()})

@@ -29,8 +29,17 @@ import numpy as np
 
 from tandemarm.params import Params
 
-__all__ = ["LOST_ATTITUDE_DEG", "LOST_DISTANCE_M", "derived", "lost_control",
-           "per_sample_batch", "rmse", "scenario_metrics", "step_response"]
+__all__ = [
+    "LOST_ATTITUDE_DEG",
+    "LOST_DISTANCE_M",
+    "compile_per_sample_batch",
+    "derived",
+    "lost_control",
+    "per_sample_batch",
+    "rmse",
+    "scenario_metrics",
+    "step_response",
+]
 
 _L1_STATES = ("u", "v", "w", "p", "q", "r", "phi", "theta")
 
@@ -65,13 +74,31 @@ def _derivatives(params: Params, x, omega, delta, tau, wind, payload):
     return xdot, F_arm, M_arm
 
 
+def _trim_inputs(params: Params, xt, ub):
+    """Rotor speeds, vane angles and joint holding torques at the hover trim (arm at rest)."""
+    from tandemarm.model import multibody as mb
+    from tandemarm.model.plant import mixer
+    from tandemarm.model.rotations import euler_to_rotation
+
+    om, de = mixer(params, ub)
+    R = euler_to_rotation(xt[3], xt[4], xt[5])
+    g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
+    tau = mb.rnea(params, xt[12:15], jnp.zeros(9), jnp.zeros(9), g_b, 0.0)[6:9]
+    return om, de, tau
+
+
 @jax.jit
-def _per_sample(params: Params, x, omega, delta, tau, wind, payload):
-    """Gripper position, ẋ and the arm's wrench at every sample (one compiled kernel)."""
+def _per_sample(params: Params, x, omega, delta, tau, wind, payload, x_trim, ub_trim):
+    """Gripper position, ẋ and the arm's wrench at every sample, and the arm's wrench
+    (F0, M0) at the hover trim ``x_trim, ub_trim`` (arm at rest, holding torques) as one more
+    sample of the same vmapped kernel (one compilation)."""
     ee = jax.vmap(lambda s: _ee_world(params, s))(x)
-    xdot, F, M = jax.vmap(lambda *a: _derivatives(params, *a))(x, omega, delta, tau, wind,
-                                                                payload)
-    return ee, xdot, F, M
+    om0, de0, tau0 = _trim_inputs(params, x_trim, ub_trim)
+    cat = lambda a, a0: jnp.concatenate([a, a0[None]])  # noqa: E731
+    xdot, F, M = jax.vmap(lambda *a: _derivatives(params, *a))(
+        cat(x, x_trim), cat(omega, om0), cat(delta, de0), cat(tau, tau0),
+        cat(wind, jnp.zeros(3)), cat(payload, jnp.zeros(())))
+    return ee, xdot[:-1], F[:-1], M[:-1], F[-1], M[-1]
 
 
 def _to_f(params: Params, F, M):
@@ -80,34 +107,62 @@ def _to_f(params: Params, F, M):
     return np.concatenate([np.asarray(F) / m_v, alpha, np.zeros((len(F), 2))], axis=1)
 
 
-def per_sample_batch(params: Params, x, signals: dict[str, np.ndarray]):
+def per_sample_batch(params: Params, design, x, signals: dict[str, np.ndarray]):
     """:func:`derived`'s per-sample kernels for a whole batch at once (one compilation):
-    ``x`` (B, N(+1), 18) and the signals (B, N, …) → ``(ee, xdot, F_arm, M_arm)``, (B, N, …)."""
+    ``x`` (B, N(+1), 18) and the signals (B, N, …) → ``(ee, xdot, F_arm, M_arm)``, (B, N, …),
+    and ``(F0, M0)``, the arm's wrench at ``design``'s trim.
+
+    Returns
+    -------
+    per_run : tuple of 4 arrays
+    trim : tuple of 2 arrays
+    """
     b, n = signals["omega"].shape[:2]
 
     def flat(a):
         a = np.asarray(a)[:, :n]
         return jnp.asarray(a.reshape(b * n, *a.shape[2:]))
 
-    out = _per_sample(params, flat(x), *(flat(signals[k]) for k in
-                                         ("omega", "delta", "tau", "wind", "payload")))
-    return tuple(np.asarray(o).reshape(b, n, *o.shape[1:]) for o in out)
+    *out, F0, M0 = _per_sample(params, flat(x), *(flat(signals[k]) for k in
+                                                  ("omega", "delta", "tau", "wind", "payload")),
+                               jnp.asarray(design.x_trim), jnp.asarray(design.ub_trim))
+    return (tuple(np.asarray(o).reshape(b, n, *o.shape[1:]) for o in out),
+            (np.asarray(F0), np.asarray(M0)))
+
+
+def compile_per_sample_batch(params: Params, shapes, exo: dict[str, np.ndarray]) -> None:
+    """Compile :func:`per_sample_batch`'s kernel ahead of the run, for a batched
+    :meth:`~tandemarm.sim.closed_loop.Loop.run` whose outputs have ``shapes`` (what
+    :meth:`~tandemarm.sim.closed_loop.Loop.compile` returns) and whose exogenous signals
+    are ``exo`` (only their shapes are used)."""
+    xs, sigs, _ = shapes
+    b, n = sigs["omega"].shape[:2]
+    f64 = np.dtype(float)
+
+    def flat(shape):
+        return jax.ShapeDtypeStruct((b * n, *shape[2:]), f64)
+
+    args = [flat(sigs[k].shape) for k in ("omega", "delta", "tau")]
+    args += [flat(np.shape(exo[k])) for k in ("wind", "payload")]
+    _per_sample.lower(params, flat(xs.shape), *args, jax.ShapeDtypeStruct((18,), f64),
+                      jax.ShapeDtypeStruct((4,), f64)).compile()
 
 
 def derived(params: Params, design, tr: dict[str, np.ndarray], pre=None
             ) -> dict[str, np.ndarray]:
     """Derived records of one run (module docstring): ``ee`` (N, 3) gripper in the earth
     frame [m], ``f_arm`` and ``f_lumped`` (N, 8) [m/s², rad/s², rad/s] on
-    [u v w p q r φ θ], ``xdot`` (N, 18). ``pre``: this run's slice of
-    :func:`per_sample_batch` (computed here if None)."""
+    [u v w p q r φ θ], ``xdot`` (N, 18). ``pre``: ``(this run's slice of the first item,
+    the second item)`` of :func:`per_sample_batch` (computed here if None)."""
     n = tr["t"].shape[0]
     if pre is None:
         x = jnp.asarray(tr["x"][:n])
-        pre = _per_sample(params, x, jnp.asarray(tr["omega"]), jnp.asarray(tr["delta"]),
-                          jnp.asarray(tr["tau"]), jnp.asarray(tr["wind"]),
-                          jnp.asarray(tr["payload"]))
-    ee, xdot, F, M = (np.asarray(a)[:n] for a in pre)
-    F0, M0 = _trim_wrench(params, jnp.asarray(design.x_trim), jnp.asarray(design.ub_trim))
+        *per, F0, M0 = _per_sample(params, x, jnp.asarray(tr["omega"]), jnp.asarray(tr["delta"]),
+                                   jnp.asarray(tr["tau"]), jnp.asarray(tr["wind"]),
+                                   jnp.asarray(tr["payload"]), jnp.asarray(design.x_trim),
+                                   jnp.asarray(design.ub_trim))
+        pre = (per, (F0, M0))
+    (ee, xdot, F, M), (F0, M0) = ((np.asarray(a)[:n] for a in pre[0]), pre[1])
     f_arm = _to_f(params, np.asarray(F) - np.asarray(F0), np.asarray(M) - np.asarray(M0))
     out = {"ee": np.asarray(ee), "f_arm": f_arm, "xdot": np.asarray(xdot)}
     l1 = design.l1
@@ -120,21 +175,6 @@ def derived(params: Params, design, tr: dict[str, np.ndarray], pre=None
         A, B = np.asarray(l1["A_ad"]), np.asarray(l1["B_ad"])
         out["f_lumped"] = xbd - xb @ A.T - np.asarray(tr["u_ref"]) @ B.T
     return out
-
-
-@jax.jit
-def _trim_wrench(params: Params, xt, ub):
-    """The arm's wrench on the vehicle at the hover trim (arm at rest, holding torques)."""
-    from tandemarm.model import multibody as mb
-    from tandemarm.model.plant import mixer
-    from tandemarm.model.rotations import euler_to_rotation
-
-    om, de = mixer(params, ub)
-    R = euler_to_rotation(xt[3], xt[4], xt[5])
-    g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
-    tau = mb.rnea(params, xt[12:15], jnp.zeros(9), jnp.zeros(9), g_b, 0.0)[6:9]
-    _, F0, M0 = _derivatives(params, xt, om, de, tau, jnp.zeros(3), 0.0)
-    return F0, M0
 
 
 LOST_ATTITUDE_DEG = 90.0  # deg, |φ| or |θ| beyond this: the vehicle has lost control

@@ -58,6 +58,7 @@ __all__ = [
     "Scenario",
     "ScenarioResult",
     "build_scenario",
+    "compile_scenarios",
     "random_joint_motion",
     "run_scenarios",
 ]
@@ -277,6 +278,106 @@ class ScenarioResult:
     metrics: dict[str, Any]
 
 
+@dataclass
+class _Batch:
+    """The inputs of one batched run of scenarios (design-independent but for ``bp``)."""
+
+    scen: dict[str, Scenario]
+    jobs: list[tuple[str, str, str, int]]  # (scenario, run label, controller, samples)
+    loop: Any
+    bp: Any
+    x0: np.ndarray
+    exo: dict[str, np.ndarray]
+    n_max: int
+    delay_n: int
+
+
+def _check_args(names, controllers, seed) -> tuple[list[str], tuple[str, ...]]:
+    names = list(dict.fromkeys(names))
+    bad = [n for n in names if n not in SCENARIOS]
+    if bad or not names:
+        raise ValueError(f"scenario(s) {bad or names}: allowed {SCENARIOS}")
+    controllers = tuple(dict.fromkeys(controllers))
+    if not controllers or any(c not in CONTROLLERS for c in controllers):
+        raise ValueError(f"controllers {controllers}: allowed {CONTROLLERS}")
+    if not (isinstance(seed, int) and seed >= 0):
+        raise ValueError(f"seed = {seed!r}: must be a non-negative integer")
+    return names, controllers
+
+
+def _batch(names, params, design, controllers, seed, noise, delay, gust, n_sub, say) -> _Batch:
+    from tandemarm.sim.closed_loop import composite_block_params, composite_loop, sensor_noise
+
+    ts = design.ts
+    delay_n = round(float(params.sensor.delay) / ts) if delay else 0
+    loop = composite_loop(ts, delay_n, n_sub)
+    say(f"building scenario signals {', '.join(names)} (seed {seed})")
+    scen = {n: build_scenario(n, params, ts=ts, seed=seed, gust=gust) for n in names}
+    n_max = max(_n(s.duration, ts) for s in scen.values())
+    jobs, bps, x0s, exos = [], [], [], []
+    bp_ctrl = {c: composite_block_params(design, adaptive=(c == "ac")) for c in controllers}
+    for name, sc in scen.items():
+        for r_i, run in enumerate(sc.runs):
+            n = run.p_ref.shape[0]
+            pad = n_max - n
+            base = {"p_ref": run.p_ref, "q_ref": run.q_ref, "payload": run.payload,
+                    "payload_est": run.payload_est, "wind": run.wind}
+            base = {k: np.concatenate([v, np.repeat(v[-1:], pad, axis=0)]) if pad else v
+                    for k, v in base.items()}
+            if base["q_ref"].shape[0] and pad:
+                base["q_ref"][n:, 3:] = 0.0  # hold the last joint reference at rest
+            # one noise stream per (seed, scenario, run): distinct for every run of a call
+            nz = (sensor_noise(params, n_max, (seed * len(SCENARIOS) + SCENARIOS.index(name))
+                               * 10 + r_i)
+                  if noise else np.zeros((n_max, 18)))
+            base["noise"] = nz
+            for c in controllers:
+                jobs.append((name, run.label, c, n))
+                bps.append(bp_ctrl[c])
+                x0s.append(np.asarray(design.x_trim))
+                exos.append(base)
+    bp = jax.tree.map(lambda *a: jnp.stack(a), *bps)
+    exo = {k: np.stack([e[k] for e in exos]) for k in exos[0]}
+    return _Batch(scen, jobs, loop, bp, np.stack(x0s), exo, n_max, delay_n)
+
+
+def compile_scenarios(names: Sequence[str], params: Params | None = None, *,
+                      controllers: Sequence[str] = CONTROLLERS, seed: int = 0,
+                      noise: bool = False, delay: bool = False, gust: str = "light",
+                      like=None, n_sub: int | None = None,
+                      progress: Callable[[str], None] | None = None) -> float:
+    """Compile what :func:`run_scenarios` with the same arguments runs, before its design
+    exists: the batched closed loop and the per-sample kernel of the metrics.
+
+    A compiled program depends on the shapes of its inputs, not on their values, so a
+    design of the same structure (``like``, default
+    :func:`~tandemarm.control.composite.placeholder_design`) stands in for the real one;
+    nothing is simulated. A later :func:`run_scenarios` in this process then starts
+    simulating at once (``tandemarm reproduce`` compiles while the controller is designed
+    in another process).
+
+    Returns
+    -------
+    float
+        Seconds spent.
+    """
+    from tandemarm.control.composite import placeholder_design
+    from tandemarm.params import load_params
+    from tandemarm.sim import metrics as met
+
+    t0 = time.perf_counter()
+    say = progress or (lambda s: None)
+    params = load_params() if params is None else params
+    names, controllers = _check_args(names, controllers, seed)
+    like = placeholder_design(params) if like is None else like
+    b = _batch(names, params, like, controllers, seed, noise, delay, gust, n_sub, say)
+    say(f"compiling the loop for {len(b.jobs)} runs x {b.n_max * like.ts:g} s ahead of the "
+        "design")
+    shapes = b.loop.compile(params, b.bp, b.x0, b.exo, batched=True)
+    met.compile_per_sample_batch(params, shapes, b.exo)
+    return time.perf_counter() - t0
+
+
 def run_scenarios(names: Sequence[str], params: Params | None = None, *,
                   controllers: Sequence[str] = CONTROLLERS, gains: str = "ours", seed: int = 0,
                   noise: bool = False, delay: bool = False, gust: str = "light",
@@ -314,62 +415,25 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
     from tandemarm.control.composite import design_composite
     from tandemarm.params import load_params
     from tandemarm.sim import metrics as met
-    from tandemarm.sim.closed_loop import composite_block_params, composite_loop, sensor_noise
 
     say = progress or (lambda s: None)
     params = load_params() if params is None else params
-    names = list(dict.fromkeys(names))
-    bad = [n for n in names if n not in SCENARIOS]
-    if bad or not names:
-        raise ValueError(f"scenario(s) {bad or names}: allowed {SCENARIOS}")
-    controllers = tuple(dict.fromkeys(controllers))
-    if not controllers or any(c not in CONTROLLERS for c in controllers):
-        raise ValueError(f"controllers {controllers}: allowed {CONTROLLERS}")
-    if not (isinstance(seed, int) and seed >= 0):
-        raise ValueError(f"seed = {seed!r}: must be a non-negative integer")
+    names, controllers = _check_args(names, controllers, seed)
     if design is None:
         design = design_composite(params, gains, progress=say)
-    ts = design.ts
-    delay_n = round(float(params.sensor.delay) / ts) if delay else 0
-    loop = composite_loop(ts, delay_n, n_sub)
-    say(f"building scenario signals {', '.join(names)} (seed {seed})")
-    scen = {n: build_scenario(n, params, ts=ts, seed=seed, gust=gust) for n in names}
-    n_max = max(_n(s.duration, ts) for s in scen.values())
-    jobs, bps, x0s, exos = [], [], [], []
-    bp_ctrl = {c: composite_block_params(design, adaptive=(c == "ac")) for c in controllers}
-    for name, sc in scen.items():
-        for r_i, run in enumerate(sc.runs):
-            n = run.p_ref.shape[0]
-            pad = n_max - n
-            base = {"p_ref": run.p_ref, "q_ref": run.q_ref, "payload": run.payload,
-                    "payload_est": run.payload_est, "wind": run.wind}
-            base = {k: np.concatenate([v, np.repeat(v[-1:], pad, axis=0)]) if pad else v
-                    for k, v in base.items()}
-            if base["q_ref"].shape[0] and pad:
-                base["q_ref"][n:, 3:] = 0.0  # hold the last joint reference at rest
-            # one noise stream per (seed, scenario, run): distinct for every run of a call
-            nz = (sensor_noise(params, n_max, (seed * len(SCENARIOS) + SCENARIOS.index(name))
-                               * 10 + r_i)
-                  if noise else np.zeros((n_max, 18)))
-            base["noise"] = nz
-            for c in controllers:
-                jobs.append((name, run.label, c, n))
-                bps.append(bp_ctrl[c])
-                x0s.append(np.asarray(design.x_trim))
-                exos.append(base)
-    say(f"simulating {len(jobs)} runs x {n_max * ts:g} s in one batch "
-        "(the first call compiles the loop, ~30 s)")
-    bp = jax.tree.map(lambda *a: jnp.stack(a), *bps)
-    exo = {k: np.stack([e[k] for e in exos]) for k in exos[0]}
+    b = _batch(names, params, design, controllers, seed, noise, delay, gust, n_sub, say)
+    loop, ts = b.loop, design.ts
+    say(f"simulating {len(b.jobs)} runs x {b.n_max * ts:g} s in one batch (compiling the loop "
+        "first, ~30 s, unless compile_scenarios did)")
     t0 = time.perf_counter()
-    res = loop.run(params, bp, np.stack(x0s), exo, batched=True, check=False)
-    say(f"simulated in {time.perf_counter() - t0:.1f} s (compilation included on a first "
-        "call); post-processing: end effector, disturbances, metrics")
-    pre = met.per_sample_batch(params, res.x, res.signals)
+    res = loop.run(params, b.bp, b.x0, b.exo, batched=True, check=False)
+    say(f"simulated in {time.perf_counter() - t0:.1f} s; post-processing: end effector, "
+        "disturbances, metrics")
+    pre, at_trim = met.per_sample_batch(params, design, res.x, res.signals)
     out: dict[str, ScenarioResult] = {}
-    for name, sc in scen.items():
+    for name, sc in b.scen.items():
         traj = {}
-        for j, (nm, label, c, n) in enumerate(jobs):
+        for j, (nm, label, c, n) in enumerate(b.jobs):
             if nm != name:
                 continue
             tr = {"t": res.t[:n], "x": res.x[j, :n + 1], "ok": res.ok[j, :n]}
@@ -377,10 +441,10 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
             run = next(r for r in sc.runs if r.label == label)
             if run.ee_ref is not None:
                 tr["ee_ref"] = run.ee_ref + np.asarray(design.x_trim[0:3])
-            tr.update(met.derived(params, design, tr, pre=tuple(a[j] for a in pre)))
+            tr.update(met.derived(params, design, tr, pre=(tuple(a[j] for a in pre), at_trim)))
             traj[(label, c)] = tr
         metrics = met.scenario_metrics(params, sc, traj, controllers)
-        metrics.update(gains=gains, seed=seed, noise=noise, delay_samples=delay_n, ts_s=ts,
+        metrics.update(gains=gains, seed=seed, noise=noise, delay_samples=b.delay_n, ts_s=ts,
                        plant_dt_s=ts / loop.n_sub)
         out[name] = ScenarioResult(sc, controllers, gains, traj, metrics)
     return out
