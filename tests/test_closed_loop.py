@@ -150,11 +150,12 @@ def scenario2(params, design):
 def test_scenario2_ac_reduces_lateral_error(scenario2):
     """The paper's central claim (Table 3), computed for both controllers over 4 seeds.
 
-    It holds where the vanes stay within their travel (seeds 1, 2: AC/BC ≈ 0.25 in y); with
+    It holds where the vanes stay within their travel (seeds 1, 2: AC/BC ≈ 0.25 in y). With
     seeds 0 and 3 the arm reaches sideways postures whose roll moment exceeds the vanes'
-    authority, the AC's vanes hit their 25° stops and its lateral error then exceeds the
-    BC's (docs/paper-audit.md C6). The test asserts exactly that: every seed without vane
-    saturation of the AC shows the reduction, and so do at least 2 of the 4 seeds.
+    authority and the AC's vanes hit their 25° stops; with the actuator-aware predictor
+    seed 3 still shows the reduction (0.37 against 0.40 m), seed 0 does not (0.75 against
+    0.46 m; docs/paper-audit.md C6). The test asserts: every seed without vane saturation of
+    the AC shows the reduction, and so do at least 3 of the 4 seeds.
     """
     better = 0
     for seed, r in scenario2.items():
@@ -164,7 +165,7 @@ def test_scenario2_ac_reduces_lateral_error(scenario2):
             better += 1
         else:
             assert sat > 0, (seed, t3)
-    assert better >= 2, better
+    assert better >= 3, better
 
 
 @pytest.mark.slow
@@ -220,6 +221,50 @@ def test_massless_arm_leaves_the_vehicle_alone(params, design):
     assert np.abs(out[0].x[:, 12:15] - out[1].x[:, 12:15]).max() > 0.5  # the arm did move
     dev = np.abs(out[0].x[:, :12] - out[1].x[:, :12]).max()
     assert dev < 1e-4, dev
+
+
+def test_mixer_deficit_inverts_the_mixer(params):
+    """The u_b change the L1 predictor is given for a clipped actuator command: for the
+    linear mixer, mapping an actuator difference back gives the u_b difference exactly, and
+    nothing where nothing was clipped."""
+    from tandemarm.model.plant import mixer
+    from tandemarm.sim.closed_loop import _mix_and_clip, _mixer_deficit
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        u1, u2 = rng.uniform(-1.5, 1.5, (2, 4))
+        (o1, d1), (o2, d2) = mixer(params, jnp.asarray(u1)), mixer(params, jnp.asarray(u2))
+        np.testing.assert_allclose(_mixer_deficit(params, o1 - o2, d1 - d2), u1 - u2,
+                                   atol=1e-12)
+    om, de, om_c, de_c = _mix_and_clip(params, jnp.array([0.95, 0.1, 0.02, -0.01]))
+    np.testing.assert_array_equal(_mixer_deficit(params, om_c - om, de_c - de), 0.0)
+    # beyond the vanes' travel the deficit is the u_rol the stops take off, nothing else
+    u = jnp.array([0.95, 5.0, 0.0, 0.0])
+    om, de, om_c, de_c = _mix_and_clip(params, u)
+    du = np.asarray(_mixer_deficit(params, om_c - om, de_c - de))
+    np.testing.assert_allclose(du, [0.0, params.mixer.delta_max / params.mixer.delta_rol - 5.0,
+                                    0.0, 0.0], atol=1e-12)
+
+
+@pytest.mark.slow
+def test_actuator_aware_predictor(params, design, scenario2):
+    """Scenario 2, AC: where nothing is clipped the actuator-aware L1 predictor changes
+    nothing (seed 1, bit for bit); with seed 5 the arm's moment exceeds the vanes' authority,
+    and the predictor as printed loses control (tilt beyond 90°) while the aware one stays
+    in the envelope, with a lateral RMSE below the BC's (docs/paper-audit.md C6)."""
+    from tandemarm.sim.scenarios import run_scenarios
+
+    key = ("random joints", "ac")
+    plain1 = run_scenarios(["2"], params, design=design, seed=1, sat_aware=False)["2"]
+    assert plain1.metrics["runs"][key[0]]["ac"]["limits"]["delta_saturated_fraction"] == 0
+    np.testing.assert_array_equal(plain1.traj[key]["x"], scenario2[1].traj[key]["x"])
+    runs = {a: run_scenarios(["2"], params, design=design, seed=5, sat_aware=a)["2"]
+            for a in (False, True)}
+    lim = {a: r.metrics["runs"][key[0]]["ac"]["limits"] for a, r in runs.items()}
+    assert lim[False]["lost_control"] and not lim[True]["lost_control"]
+    t3 = runs[True].metrics["table3"]["ours"]
+    assert t3["ac"]["y"] < t3["bc"]["y"]
+    assert runs[True].metrics["l1_sat_aware"] and not runs[False].metrics["l1_sat_aware"]
 
 
 def test_composite_design_round_trip(design):

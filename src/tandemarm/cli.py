@@ -322,6 +322,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     results = run_scenarios(names, params, controllers=controllers, gains=args.gains,
                             seed=args.seed, noise=args.noise, delay=args.delay, gust=args.gust,
+                            sat_aware=not args.plain_l1,
                             progress=lambda s: print(f"  {s}", flush=True))
     print(f"simulated in {time.perf_counter() - t0:.1f} s; writing results", flush=True)
     _write_scenarios(results, out)
@@ -419,6 +420,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", action="store_true", help="add sensor noise (params.sensor)")
     p.add_argument("--delay", action="store_true",
                    help="add the sensor latency params.sensor.delay")
+    p.add_argument("--plain-l1", action="store_true",
+                   help="the AC's L1 predictor as printed (eqs 29-56), without the actuators' "
+                        "clipping as a known input")
     p.add_argument("--gust", choices=("light", "moderate", "severe"), default="light",
                    help="Dryden severity in scenario 3.3 (default light)")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")

@@ -455,12 +455,40 @@ def _xb(y, bp, psi_ref):
     return xb.at[8].set(_wrap(y[5] - psi_ref))
 
 
+def _inner_command(bp, xb, u_ref):
+    """u_b of the static H∞ loop (eq. 24) about the trim, for reference ``u_ref``."""
+    return bp["ub_trim"] + bp["Kf"] @ (u_ref - bp["C"] @ xb) - bp["Kb"] @ xb
+
+
+def _mix_and_clip(params: Params, u_b):
+    """Mixer output (rotor speeds, vanes) and the same clipped to the actuators' ranges."""
+    mx = params.mixer
+    om, de = mixer(params, u_b)
+    return (om, de, jnp.clip(om, mx.omega_min, mx.omega_max),
+            jnp.clip(de, -mx.delta_max, mx.delta_max))
+
+
+def _mixer_deficit(params: Params, d_omega, d_delta):
+    """The u_b change [u_alt u_rol u_pit u_yaw] equivalent to actuator changes ``d_omega``
+    (4,) [rad/s], ``d_delta`` (2,) [rad]: the least-squares inverse of the linear mixer
+    (:func:`tandemarm.model.plant.mixer`; exact where the change is in its range, e.g. any
+    vane clipping or a symmetric rotor clipping). Zero where nothing was clipped."""
+    mx = params.mixer
+    a, b, c, d = d_omega
+    return jnp.stack([(a + b + c + d) / (4 * mx.omega_alt), -0.5 * (d_delta[0] + d_delta[1])
+                      / mx.delta_rol, (a + b - c - d) / (4 * mx.omega_pit),
+                      (a - b + c - d) / (4 * mx.omega_yaw)])
+
+
 def l1_block() -> Block:
     """``y, r_b, p_ref → u_ref, f_hat``: L1 loop (eq. 38) or pass-through (``enabled``).
 
     bp: ``l1`` (:class:`~tandemarm.control.l1.L1Params`), ``enabled`` (0 or 1),
     ``x_trim9`` (9,) trim of x_b, ``u_ref_max`` (4,) bound on the inner loop's reference
     [m/s, m/s, m/s, rad/s] (``inf``: none); the predictor takes the bounded command.
+    ``inner`` (the inner block's parameters and ``Kf_inv``) and ``sat_aware`` (0 or 1):
+    with 1 the predictor also takes the command the actuators' limits will clip this sample
+    (docs/simulation.md, "Actuator-aware predictor").
     """
     from tandemarm.control import l1
 
@@ -474,7 +502,14 @@ def l1_block() -> Block:
         # state predictor (31) is driven by what the inner loop actually receives)
         lim = bp["u_ref_max"]
         u_cl = jnp.clip(u_ad, -lim, lim)
-        st = st._replace(x_bar=st.x_bar + bp["l1"].PhiB @ (u_cl - u_ad), u=u_cl)
+        # actuator-aware predictor: what the actuators' limits will take off the inner loop's
+        # command this sample (the same mixer and clipping as the actuator block, mapped back
+        # to u_b), as a known input of the nominal loop: B Δu_b = B_ad K_f⁻¹ Δu_b
+        inner = bp["inner"]
+        om, de, om_c, de_c = _mix_and_clip(params, _inner_command(inner, xb, u_cl))
+        du_b = _mixer_deficit(params, om_c - om, de_c - de)
+        du_ref = bp["sat_aware"] * (inner["Kf_inv"] @ du_b)
+        st = st._replace(x_bar=st.x_bar + bp["l1"].PhiB @ (u_cl - u_ad + du_ref), u=u_cl)
         e = bp["enabled"]
         u_ref = e * u_cl + (1.0 - e) * jnp.clip(s["r_b"], -lim, lim)
         return st, {"u_ref": u_ref, "f_hat": st.f_hat * e}
@@ -492,9 +527,7 @@ def inner_block() -> Block:
         return ()
 
     def step(params, bp, state, s):
-        xb = _xb(s["y"], bp, s["p_ref"][3])
-        du = bp["Kf"] @ (s["u_ref"] - bp["C"] @ xb) - bp["Kb"] @ xb
-        return state, {"u_b": bp["ub_trim"] + du}
+        return state, {"u_b": _inner_command(bp, _xb(s["y"], bp, s["p_ref"][3]), s["u_ref"])}
 
     return Block("inner", ("y", "u_ref", "p_ref"), ("u_b",), init, step)
 
@@ -528,10 +561,7 @@ def actuator_block() -> Block:
         return ()
 
     def step(params, bp, state, s):
-        mx = params.mixer
-        om, de = mixer(params, s["u_b"])
-        om_c = jnp.clip(om, mx.omega_min, mx.omega_max)
-        de_c = jnp.clip(de, -mx.delta_max, mx.delta_max)
+        om, de, om_c, de_c = _mix_and_clip(params, s["u_b"])
         tmax = params.joint.torque_max
         tau = jnp.clip(s["tau_cmd"], -tmax, tmax)
         return state, {"omega": om_c, "delta": de_c, "tau": tau,
@@ -566,10 +596,16 @@ def composite_loop(ts: float = 0.01, delay: int = 0, n_sub: int | None = None) -
 #: loop does: without it the AC loses control in light Dryden gusts (scenario 3.3, at 4.8 s,
 #: its lateral reference reaching 4.4 m/s), with it the AC stays in the envelope.
 U_REF_MAX = (2.0, 2.0, 2.0, 2.0)
+#: Whether the L1 predictor takes the actuators' clipping as a known input (``l1`` block;
+#: docs/simulation.md, "Actuator-aware predictor"; not in the paper). Over seeds 0–6 of
+#: scenario 2 it leaves the runs without clipping unchanged, cuts the AC's lateral RMSE of
+#: seed 3 from 0.51 to 0.37 m and keeps seed 5 in control (lost without it).
+SAT_AWARE = True
 
 
 def composite_block_params(design, *, adaptive: bool, arm=None,
-                           u_ref_max=U_REF_MAX) -> dict[str, Any]:
+                           u_ref_max=U_REF_MAX, sat_aware: bool = SAT_AWARE
+                           ) -> dict[str, Any]:
     """Block parameters of :func:`composite_loop` from a
     :class:`~tandemarm.control.composite.CompositeDesign`.
 
@@ -584,18 +620,24 @@ def composite_block_params(design, *, adaptive: bool, arm=None,
     u_ref_max : float or (4,)
         Bound on the inner loop's reference (``l1`` block), default :data:`U_REF_MAX`;
         ``numpy.inf`` for none.
+    sat_aware : bool
+        Whether the L1 predictor takes the actuators' clipping as a known input (default
+        :data:`SAT_AWARE`); False is the L1 loop of eqs 29–56 as printed.
     """
     from tandemarm.control.arm import computed_torque
 
     f = jnp.asarray
     xt9 = f(np.asarray(design.x_trim)[list(XB_INDEX)])
+    inner = {"Kb": f(design.Kb), "Kf": f(design.Kf), "C": f(design.C),
+             "ub_trim": f(design.ub_trim), "x_trim9": xt9}
     return {
         "outer": {"kp": f(design.kp), "kd": f(design.kd), "tau_d": f(design.tau_d),
                   "a": f(math.exp(-design.ts / design.tau_d))},
         "l1": {"l1": design.l1_params(), "enabled": f(1.0 if adaptive else 0.0),
                "x_trim9": xt9, "u_ref_max": f(np.broadcast_to(np.asarray(u_ref_max, float),
-                                                              (4,)))},
-        "inner": {"Kb": f(design.Kb), "Kf": f(design.Kf), "C": f(design.C),
-                  "ub_trim": f(design.ub_trim), "x_trim9": xt9},
+                                                              (4,))),
+               "inner": {**inner, "Kf_inv": f(np.linalg.inv(np.asarray(design.Kf, float)))},
+               "sat_aware": f(1.0 if sat_aware else 0.0)},
+        "inner": inner,
         "arm": arm if arm is not None else computed_torque(ts=design.ts),
     }

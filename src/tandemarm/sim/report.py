@@ -337,7 +337,8 @@ def render_markdown(results: Mapping[str, Any],
         parts = [f"gains: {ctx.res.gains}"]
         for key, text in (("seed", "seed"), ("noise", "sensor noise"),
                           ("delay_samples", "delay (samples)"), ("ts_s", "controller Ts (s)"),
-                          ("plant_dt_s", "plant step (s)")):
+                          ("plant_dt_s", "plant step (s)"),
+                          ("l1_sat_aware", "L1 predictor takes the actuator clipping")):
             if key in m:
                 parts.append(f"{text}: {m[key]}")
         conds.append(f"- Scenario {name} ({ctx.res.scenario.title}): " + ", ".join(parts))

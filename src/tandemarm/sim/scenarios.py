@@ -305,7 +305,8 @@ def _check_args(names, controllers, seed) -> tuple[list[str], tuple[str, ...]]:
     return names, controllers
 
 
-def _batch(names, params, design, controllers, seed, noise, delay, gust, n_sub, say) -> _Batch:
+def _batch(names, params, design, controllers, seed, noise, delay, gust, n_sub, say,
+           sat_aware=None) -> _Batch:
     from tandemarm.sim.closed_loop import composite_block_params, composite_loop, sensor_noise
 
     ts = design.ts
@@ -315,7 +316,9 @@ def _batch(names, params, design, controllers, seed, noise, delay, gust, n_sub, 
     scen = {n: build_scenario(n, params, ts=ts, seed=seed, gust=gust) for n in names}
     n_max = max(_n(s.duration, ts) for s in scen.values())
     jobs, bps, x0s, exos = [], [], [], []
-    bp_ctrl = {c: composite_block_params(design, adaptive=(c == "ac")) for c in controllers}
+    extra = {} if sat_aware is None else {"sat_aware": bool(sat_aware)}
+    bp_ctrl = {c: composite_block_params(design, adaptive=(c == "ac"), **extra)
+               for c in controllers}
     for name, sc in scen.items():
         for r_i, run in enumerate(sc.runs):
             n = run.p_ref.shape[0]
@@ -381,7 +384,7 @@ def compile_scenarios(names: Sequence[str], params: Params | None = None, *,
 def run_scenarios(names: Sequence[str], params: Params | None = None, *,
                   controllers: Sequence[str] = CONTROLLERS, gains: str = "ours", seed: int = 0,
                   noise: bool = False, delay: bool = False, gust: str = "light",
-                  design=None, n_sub: int | None = None,
+                  design=None, n_sub: int | None = None, sat_aware: bool | None = None,
                   progress: Callable[[str], None] | None = None
                   ) -> dict[str, ScenarioResult]:
     """Run scenarios with the given controllers, all in one batch (module docstring).
@@ -406,6 +409,10 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
     n_sub : int, optional
         Plant RK4 steps per controller sample (default: :func:`~tandemarm.sim.closed_loop.
         composite_loop`'s).
+    sat_aware : bool, optional
+        Whether the AC's L1 predictor takes the actuators' clipping as a known input
+        (default :data:`~tandemarm.sim.closed_loop.SAT_AWARE`); False is eqs 29–56 as
+        printed.
     progress : callable(str), optional
 
     Returns
@@ -415,13 +422,15 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
     from tandemarm.control.composite import design_composite
     from tandemarm.params import load_params
     from tandemarm.sim import metrics as met
+    from tandemarm.sim.closed_loop import SAT_AWARE
 
     say = progress or (lambda s: None)
     params = load_params() if params is None else params
     names, controllers = _check_args(names, controllers, seed)
     if design is None:
         design = design_composite(params, gains, progress=say)
-    b = _batch(names, params, design, controllers, seed, noise, delay, gust, n_sub, say)
+    b = _batch(names, params, design, controllers, seed, noise, delay, gust, n_sub, say,
+               sat_aware)
     loop, ts = b.loop, design.ts
     say(f"simulating {len(b.jobs)} runs x {b.n_max * ts:g} s in one batch (compiling the loop "
         "first, ~30 s, unless compile_scenarios did)")
@@ -445,6 +454,7 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
             traj[(label, c)] = tr
         metrics = met.scenario_metrics(params, sc, traj, controllers)
         metrics.update(gains=gains, seed=seed, noise=noise, delay_samples=b.delay_n, ts_s=ts,
-                       plant_dt_s=ts / loop.n_sub)
+                       plant_dt_s=ts / loop.n_sub,
+                       l1_sat_aware=bool(SAT_AWARE if sat_aware is None else sat_aware))
         out[name] = ScenarioResult(sc, controllers, gains, traj, metrics)
     return out
