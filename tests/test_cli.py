@@ -61,3 +61,8 @@ def test_design_writes_a_controller_that_meets_what_it_reports(tmp_path, capsys)
     assert np.linalg.eigvals(Acl).real.max() < 0
     for m in rec["margins"]:
         assert float(m["pm_deg"]) >= 45 and float(m["disk_gm_db"]) >= 6  # "inf" in JSON
+
+
+def test_reproduce_rejects_zero_jobs(tmp_path):
+    with pytest.raises(SystemExit, match="--jobs 0: must be 1 or more"):
+        main(["reproduce", "--jobs", "0", "--out", str(tmp_path)])

@@ -364,6 +364,8 @@ def _jsonable(x):
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from tandemarm.reproduce import reproduce
 
+    if args.jobs is not None and args.jobs < 1:
+        raise SystemExit(f"tandemarm reproduce: --jobs {args.jobs}: must be 1 or more")
     return reproduce(args.config, args.out, jobs=args.jobs)
 
 
