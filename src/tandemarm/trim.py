@@ -17,7 +17,7 @@ from tandemarm.model.ducted_fan import ducted_fan
 from tandemarm.model.plant import Env, hover_state, plant_details
 from tandemarm.params import Params
 
-__all__ = ["Trim", "TrimError", "hover_trim"]
+__all__ = ["Trim", "TrimError", "hover_trim", "point_jacobians"]
 
 
 class TrimError(RuntimeError):
