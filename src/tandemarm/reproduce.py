@@ -60,7 +60,8 @@ _PARALLEL_ORDER = ("scenarios", "design-ours", "trim", "audit", "design-publishe
 _DESIGN_FILE = "controller_ours.composite.json"
 #: BLAS/OpenMP threads of the worker processes (unless set already): the design's matrices
 #: are tiny (≤ 40×40), and threaded BLAS on them, next to XLA's threads in the other worker,
-#: made the H∞ synthesis ~3× slower on the 2-core machine.
+#: made the H∞ synthesis about 2× slower on the 2-core machine (64 s against 30 s for its 10
+#: starts, two runs minutes apart).
 _WORKER_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 

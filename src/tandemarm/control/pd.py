@@ -118,7 +118,7 @@ def _step_response(A, B, C, D, axis: int, t: np.ndarray) -> np.ndarray:
 
     With x_0 = 0 the recursion gives x_{k+m} = A_dᵐ x_k + x_m, so after the first ``_BLOCK``
     steps the samples are filled a block at a time (one matrix product per block instead
-    of one Python-level step per sample, ~50× faster than ``control.step_response``; the
+    of one Python-level step per sample, ~18× faster than ``control.step_response``; the
     two agree to rounding, tests/test_pd.py).
     """
     A, B, C, D = (np.asarray(M, float) for M in (A, B, C, D))
