@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["GAINS", "CompositeDesign", "design_cache_dir", "design_composite",
-           "placeholder_design"]
+           "l1_reference_filter", "placeholder_design", "retune_for_l1"]
 
 GAINS = ("ours", "paper")
 L1_GAMMA = 1000.0  # adaptive gain Γ, eq. (56)
@@ -267,6 +267,71 @@ def _assemble(params, gains, ts, A, B, Kb, Kf, kp, kd, tau_d, x_trim, ub_trim, i
                            kp=np.asarray(kp, float), kd=np.asarray(kd, float),
                            tau_d=float(tau_d), x_trim=x_trim, ub_trim=ub_trim, l1=l1d,
                            info=_jsonable_info(info))
+
+
+def l1_reference_filter(design: CompositeDesign) -> tuple[np.ndarray, ...]:
+    """The AC's reference path as a filter (A_f, B_f, C_f): u_ad = C(s) K_g r_b (eq. 38 with
+    f̂ = 0), rebuilt from the design's inner loop exactly as :func:`design_composite` builds
+    the L1 loop."""
+    from tandemarm import published as pub
+    from tandemarm.control import l1
+
+    A_nom, B_nom = np.array(design.A, dtype=float), np.array(design.B, dtype=float)
+    A_nom[0:2, 3:6] = 0.0
+    B_nom[0:2] = 0.0
+    loop = l1.inner_loop(A_nom, B_nom, pub.C, design.Kb, design.Kf, drop_states=("psi",),
+                         state_names=pub.STATE_NAMES)
+    info = design.info
+    d = l1.design(loop, gamma=float(info.get("l1_gamma", L1_GAMMA)),
+                  lowpass=l1.lowpass_filter(4, extra_order=int(info.get("l1_extra_order",
+                                                                        L1_EXTRA_ORDER)),
+                                            extra_pole=float(info.get("l1_extra_pole",
+                                                                      L1_EXTRA_POLE))))
+    Ag, Bg, Cg = d.filter_abc
+    return Ag, Bg @ d.Kg, Cg
+
+
+def retune_for_l1(design: CompositeDesign, *, cache: bool = True, progress=None
+                  ) -> CompositeDesign:
+    """The AC with its outer PD retuned for the L1 filter in its reference path (audit C3).
+
+    The AC's inner loop receives u_ad = C(s) K_g r_b, not r_b: the PD of ``design`` was
+    tuned (:func:`tandemarm.control.pd.tune_pd`) on the loop without that filter, and on the
+    AC it overshoots 21–28 % (docs/simulation.md). Here the same tuning (ITAE, overshoot and
+    effort penalties) runs on the loop with the filter (:func:`l1_reference_filter`), every
+    other part of the design unchanged. Cached on disk, keyed by the source design.
+    """
+    from tandemarm.control.pd import AXES, tune_pd
+
+    say = progress or (lambda s: None)
+    key = hashlib.sha256(design.to_json().encode()).hexdigest()[:20]
+    path = design_cache_dir() / f"ac-rt-{key}.json"
+    if cache and path.exists():
+        try:
+            return CompositeDesign.from_json(path.read_text())
+        except (ValueError, KeyError, TypeError):
+            pass
+    say("outer PD retuned for the L1 filter in the AC's reference path (audit C3)")
+    pre = l1_reference_filter(design)
+    outer = tune_pd(design.A, design.B, design.C, design.Kb, design.Kf,
+                    tau_d=design.tau_d, kp0=tuple(design.kp), kd0=tuple(design.kd),
+                    prefilter=pre)
+    info = dict(design.info)
+    info["retuned_for_l1"] = {"kp_printed_loop": np.asarray(design.kp).tolist(),
+                              "kd_printed_loop": np.asarray(design.kd).tolist(),
+                              "pd_step": {a: asdict(outer.metrics[a]) for a in AXES}}
+    des = CompositeDesign(**{**asdict(design), "kp": np.asarray(outer.kp, float),
+                             "kd": np.asarray(outer.kd, float),
+                             "info": _jsonable_info(info)})
+    if cache:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(des.to_json())
+            tmp.replace(path)
+        except OSError:
+            pass
+    return des
 
 
 def placeholder_design(params=None, *, ts: float | None = None, l1_gamma: float = L1_GAMMA,

@@ -59,8 +59,12 @@ class OuterLoop:
     system: control.StateSpace  # p_ref (4) → [p (4), Δu_b (4)]
 
 
-def _outer_abcd(A, B, C, Kb, Kf, kp, kd, tau_d: float):
-    """Arrays (A, B, C, D) of :func:`outer_closed_loop`."""
+def _outer_abcd(A, B, C, Kb, Kf, kp, kd, tau_d: float, prefilter=None):
+    """Arrays (A, B, C, D) of :func:`outer_closed_loop`; ``prefilter`` (A_f, B_f, C_f), if
+    given, is a strictly proper filter the outer loop's output r_b passes through before the
+    inner loop (the AC's C(s) K_g, :func:`tandemarm.control.composite.retune_for_l1`)."""
+    if prefilter is not None:
+        return _outer_abcd_filtered(A, B, C, Kb, Kf, kp, kd, tau_d, prefilter)
     A, B, C = np.asarray(A, float), np.asarray(B, float), np.asarray(C, float)
     kp, kd = np.asarray(kp, float) * np.ones(4), np.asarray(kd, float) * np.ones(4)
     if tau_d <= 0:
@@ -93,6 +97,42 @@ def _outer_abcd(A, B, C, Kb, Kf, kp, kd, tau_d: float):
     Ccl = np.vstack([np.hstack([Mpos, np.zeros((4, 4))]), np.hstack([Ku_X, Ku_z])])
     Dcl = np.vstack([np.zeros((4, 4)), Ku_r])
     return Acl, Bcl, Ccl, Dcl
+
+
+def _outer_abcd_filtered(A, B, C, Kb, Kf, kp, kd, tau_d, prefilter):
+    """:func:`_outer_abcd` with the inner loop's reference through a filter: states
+    [x_b (9), p (3), z (4), ξ (n_f)], u_ref = C_f ξ, ξ̇ = A_f ξ + B_f r_b."""
+    A, B, C = np.asarray(A, float), np.asarray(B, float), np.asarray(C, float)
+    Af, Bf, Cf = (np.asarray(M, float) for M in prefilter)
+    kp, kd = np.asarray(kp, float) * np.ones(4), np.asarray(kd, float) * np.ones(4)
+    if tau_d <= 0:
+        raise ValueError(f"tau_d = {tau_d} s: must be > 0")
+    n, nf = 9, Af.shape[0]
+    Kx = np.asarray(Kb, float) + np.asarray(Kf, float) @ C
+    Kf = np.asarray(Kf, float)
+    N = 16 + nf
+    Mpos = np.zeros((4, 12))
+    Mpos[0:3, n:] = np.eye(3)
+    Mpos[3, 8] = 1.0
+    KP, KD = np.diag(kp), np.diag(kd / tau_d)
+    # r_b = K_P (p_ref − M X) − K_D (M X − z);  u_b = K_f C_f ξ − K_x x_b
+    Rx = -(KP + KD) @ Mpos  # r_b's dependence on X = [x_b, p]
+    Acl = np.zeros((N, N))
+    Acl[0:9, 0:9] = A - B @ Kx
+    Acl[0:9, 16:] = B @ Kf @ Cf
+    Acl[9:12, 0:3] = np.eye(3)
+    Acl[12:16, 0:12] = Mpos / tau_d
+    Acl[12:16, 12:16] = -np.eye(4) / tau_d
+    Acl[16:, 0:12] = Bf @ Rx
+    Acl[16:, 12:16] = Bf @ KD
+    Acl[16:, 16:] = Af
+    Bcl = np.zeros((N, 4))
+    Bcl[16:] = Bf @ KP
+    Cu = np.zeros((4, N))
+    Cu[:, 0:9] = -Kx
+    Cu[:, 16:] = Kf @ Cf
+    Ccl = np.vstack([np.hstack([Mpos, np.zeros((4, 4 + nf))]), Cu])
+    return Acl, Bcl, Ccl, np.zeros((8, 4))
 
 
 def outer_closed_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, Kb: np.ndarray,
@@ -185,11 +225,12 @@ def _metrics(t: np.ndarray, y: np.ndarray) -> StepMetrics:
 def tune_pd(A, B, C, Kb, Kf, *, tau_d: float = TAU_D, max_overshoot: float = 2.0,
             u_max=(0.25, 1.5, 1.5, 1.5),
             kp0=(0.85, 0.85, 0.95, 0.95), kd0=(0.8, 0.8, 1.0, 1.0), t_final: float = 15.0,
-            bounds=((0.05, 5.0), (0.0, 5.0))) -> OuterLoop:
+            bounds=((0.05, 5.0), (0.0, 5.0)), prefilter=None) -> OuterLoop:
     """Tune k_p, k_d axis by axis (others held at their current values), two sweeps.
 
     Starts from the printed gains of eq. (28). Overshoot above ``max_overshoot`` [%] is
-    penalised; an unstable loop is rejected.
+    penalised; an unstable loop is rejected. ``prefilter`` (A_f, B_f, C_f): a filter between
+    the PD and the inner loop (:func:`_outer_abcd`).
     """
     kp, kd = np.array(kp0, float), np.array(kd0, float)
     t = np.linspace(0.0, t_final, 1501)
@@ -197,7 +238,7 @@ def tune_pd(A, B, C, Kb, Kf, *, tau_d: float = TAU_D, max_overshoot: float = 2.0
     def cost(z, i):
         kpi, kdi = kp.copy(), kd.copy()
         kpi[i], kdi[i] = np.clip(z, [bounds[0][0], bounds[1][0]], [bounds[0][1], bounds[1][1]])
-        abcd = _outer_abcd(A, B, C, Kb, Kf, kpi, kdi, tau_d)
+        abcd = _outer_abcd(A, B, C, Kb, Kf, kpi, kdi, tau_d, prefilter)
         if np.linalg.eigvals(abcd[0]).real.max() >= 0:
             return 1e6
         y = _step_response(*abcd, i, t)  # one simulation gives the metrics and the peaks
@@ -212,7 +253,9 @@ def tune_pd(A, B, C, Kb, Kf, *, tau_d: float = TAU_D, max_overshoot: float = 2.0
                                         options={"xatol": 1e-3, "fatol": 1e-4, "maxiter": 200})
             kp[i], kd[i] = np.clip(r.x, [bounds[0][0], bounds[1][0]],
                                    [bounds[0][1], bounds[1][1]])
-    sys = outer_closed_loop(A, B, C, Kb, Kf, kp, kd, tau_d)
+    sys = control.ss(*_outer_abcd(A, B, C, Kb, Kf, kp, kd, tau_d, prefilter),
+                     inputs=[f"{a}_ref" for a in AXES],
+                     outputs=[*AXES, "u_alt", "u_rol", "u_pit", "u_yaw"], name="outer_loop")
     return OuterLoop(kp=kp, kd=kd, tau_d=tau_d,
                      metrics={a: step_metrics(sys, i, t_final) for i, a in enumerate(AXES)},
                      system=sys)

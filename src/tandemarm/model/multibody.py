@@ -38,6 +38,8 @@ __all__ = [
     "end_effector",
     "forward_dynamics",
     "forward_dynamics_prescribed",
+    "gripper_jacobian",
+    "gripper_wrench",
     "kinetic_energy",
     "link_inertias",
     "mass_and_bias",
@@ -94,6 +96,25 @@ def arm_kinematics(arm: ArmParams, q: Array) -> ArmKinematics:
 def end_effector(arm: ArmParams, q: Array) -> Array:
     """Gripper position (Σ3 origin) in the vehicle frame Σb [m]."""
     return arm_kinematics(arm, q).o[3]
+
+
+def gripper_jacobian(arm: ArmParams, q: Array) -> Array:
+    """∂p_ee/∂q (3, 3) of the gripper position in Σb [m/rad], closed form: column i is
+    z_{i−1} × (p_ee − o_{i−1}) (joint i turns about z_{i−1}, standard D-H)."""
+    kin = arm_kinematics(arm, q)
+    p = kin.o[3]
+    return jnp.stack([jnp.cross(kin.R[i][:, 2], p - kin.o[i]) for i in range(3)], axis=1)
+
+
+def gripper_wrench(arm: ArmParams, q: Array, f_b: Array) -> tuple[Array, Array]:
+    """Generalised force of a force ``f_b`` (3,) [N] on the gripper, in Σb.
+
+    The gripper's velocity is v_b + ω_b × p_ee + J q̇ (J = :func:`gripper_jacobian`), so the
+    force acts on ν = [v_b, ω_b, q̇] as the transpose: ``([f_b, p_ee × f_b] (6,), Jᵀ f_b (3,))``
+    (force on the vehicle [N], moment about its CG [N m], joint torques [N m]).
+    """
+    p = end_effector(arm, q)
+    return jnp.concatenate([f_b, jnp.cross(p, f_b)]), gripper_jacobian(arm, q).T @ f_b
 
 
 def link_inertias(arm: ArmParams, payload: Array | float | LinkInertia = 0.0) -> LinkInertia:

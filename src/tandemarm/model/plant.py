@@ -13,7 +13,8 @@ Input u (7): u[0:4] = u_b = [u_alt u_rol u_pit u_yaw] (normalised, eq. 16; the m
 to rotor speeds and vane angles), u[4:7] = joint torques [N m] (``joint_mode="torque"``) or
 prescribed joint accelerations [rad/s²] (``joint_mode="prescribed"``, position servos).
 
-``env`` carries the wind (earth frame, [m/s]) and the grasped payload [kg].
+``env`` carries the wind (earth frame, [m/s]), the grasped payload [kg] and, optionally, an
+external force on the gripper (earth frame, [N]: a contact with a surface).
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ JOINT_MODES = ("torque", "prescribed")
 
 
 class Env(NamedTuple):
-    """Exogenous conditions: wind velocity in the earth frame [m/s], payload mass [kg].
+    """Exogenous conditions: wind velocity in the earth frame [m/s], payload mass [kg] and an
+    optional external force on the gripper ``f_ee`` (3,) [N], earth frame (None: none).
 
     ``payload`` may also be the link inertias with the payload merged in
     (:func:`tandemarm.model.multibody.link_inertias`), computed once for many evaluations.
@@ -61,6 +63,7 @@ class Env(NamedTuple):
 
     wind: Array
     payload: Array
+    f_ee: Array | None = None
 
     @staticmethod
     def calm(payload: float = 0.0) -> Env:
@@ -158,14 +161,21 @@ def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj:
     q = x[12:15]
     nu = jnp.concatenate([x[6:12], x[15:18]])
     aero = aero_wrench(params, x, omega, delta, env)
+    W_b = aero.wrench
+    tau_ext = None
+    if env.f_ee is not None:  # a force on the gripper: generalised force Jᵀ f (body frame)
+        w_ext, tau_ext = mb.gripper_wrench(params.arm, q, R.T @ env.f_ee)
+        W_b = W_b + w_ext
     if joint_mode == "torque":
-        Q = jnp.concatenate([aero.wrench, uj])
+        Q = jnp.concatenate([W_b, uj if tau_ext is None else uj + tau_ext])
         nudot = mb.forward_dynamics(params, q, nu, Q, g_b, env.payload, joint_inertia_add,
                                     solver)
         tau = uj
     else:
-        nudot, tau = mb.forward_dynamics_prescribed(params, q, nu, uj, aero.wrench, g_b,
+        nudot, tau = mb.forward_dynamics_prescribed(params, q, nu, uj, W_b, g_b,
                                                     env.payload)
+        if tau_ext is not None:  # the servos also hold the external force
+            tau = tau - tau_ext
     pdot = R @ x[6:9]
     Phidot = euler_rate_matrix(phi, theta) @ x[9:12]
     xdot = jnp.concatenate([pdot, Phidot, nudot[0:6], x[15:18], nudot[6:9]])

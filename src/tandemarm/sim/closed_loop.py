@@ -80,6 +80,7 @@ import numpy as np
 from jax import Array
 
 from tandemarm import _xla
+from tandemarm.model.actuators import joint_torque_limits
 from tandemarm.model.multibody import link_inertias
 from tandemarm.model.plant import STATE_NAMES, Env, mixer, plant_actuated
 from tandemarm.params import Params
@@ -87,7 +88,9 @@ from tandemarm.sim.integrate import SimulationDiverged, rk4_step
 
 __all__ = [
     "N_SUB",
+    "OPTIONAL_PLANT_INPUTS",
     "PLANT_INPUTS",
+    "SCENARIO_EXOGENOUS",
     "U_REF_MAX",
     "Block",
     "Loop",
@@ -97,6 +100,8 @@ __all__ = [
     "arm_block",
     "composite_block_params",
     "composite_loop",
+    "imu_block",
+    "imu_noise",
     "inner_block",
     "joint_torque_limits",
     "l1_block",
@@ -116,6 +121,9 @@ __all__ = [
 N_SUB = 1
 #: Signals the plant stage takes from the blocks / exogenous inputs.
 PLANT_INPUTS = ("omega", "delta", "tau", "wind", "payload")
+#: Plant inputs a loop may have: ``f_ee`` (3,) [N], an external force on the gripper in the
+#: earth frame (a contact; scenario 4). Absent, the plant has none.
+OPTIONAL_PLANT_INPUTS = ("f_ee",)
 #: Order of the hover model's states x_b in the 18-state plant vector.
 XB_INDEX = (6, 7, 8, 9, 10, 11, 3, 4, 5)
 
@@ -153,13 +161,6 @@ class LoopResult:
     def state_names(self) -> tuple[str, ...]:
         """Names of the 18 plant states."""
         return STATE_NAMES
-
-
-def joint_torque_limits(params: Params, qdot: Array) -> tuple[Array, Array]:
-    """Torque–speed envelope of the joint servos (module docstring): (lower, upper) [N m]."""
-    ts, w0 = params.joint.torque_max, params.joint.speed_max
-    r = qdot / w0
-    return -ts * jnp.minimum(1.0, 1.0 + r), ts * jnp.minimum(1.0, 1.0 - r)
 
 
 def servo_torque(params: Params, tau_cmd: Array, qdot: Array, h: float
@@ -231,6 +232,7 @@ class Loop:
         if missing:
             raise WiringError(f"the plant needs signal(s) {missing}; available: {sorted(have)}")
         self.signals = tuple(have)
+        self.plant_inputs = PLANT_INPUTS + tuple(s for s in OPTIONAL_PLANT_INPUTS if s in have)
         self._run = jax.jit(self._run_batch, static_argnames=("batched",))
 
     # ------------------------------------------------------------------ the scan
@@ -239,12 +241,13 @@ class Loop:
         h = self.ts / self.n_sub
 
         def f(x, held):
-            omega, delta, tau, wind, links = held
+            omega, delta, tau, wind, links, *f_ee = held
             add = None
             if joint_mode == "torque":
                 tau, add, _ = servo_torque(params, tau, x[15:18], h)
-            return plant_actuated(params, x, omega, delta, tau, Env(wind, links),
-                                  joint_mode, add, solver)[0]
+            env = Env(wind, links, f_ee[0] if f_ee else None)
+            return plant_actuated(params, x, omega, delta, tau, env, joint_mode, add,
+                                  solver)[0]
         return f
 
     def _run_one(self, params: Params, bparams: Mapping[str, Any], x0: Array,
@@ -264,7 +267,7 @@ class Loop:
                                  {k: sig[k] for k in b.inputs})
                 new_states[b.name] = st
                 sig.update(out)
-            held = [jnp.asarray(sig[k], dtype=float) for k in PLANT_INPUTS]
+            held = [jnp.asarray(sig[k], dtype=float) for k in self.plant_inputs]
             if self.joint_mode == "torque":
                 sig["sat_speed"] = servo_torque(params, held[2], x[15:18], h)[2].astype(float)
             # the payload is held over the sample: merge it into the link inertias once
@@ -421,6 +424,54 @@ def sensor_block(delay: int = 0) -> Block:
     return Block("sensor", ("x", "noise"), ("y",), init, step)
 
 
+def imu_noise(params: Params, n: int, seed: int) -> np.ndarray:
+    """Pre-drawn accelerometer noise (n, 3) [m/s²], σ from
+    :func:`tandemarm.control.estimator.imu_sigma`; seeded NumPy PCG64, a stream of its own
+    (``seed`` is spawned apart from :func:`sensor_noise`'s, so adding the IMU changes no other
+    noise)."""
+    from tandemarm.control.estimator import imu_sigma
+
+    if not (isinstance(seed, int | np.integer) and seed >= 0):
+        raise ValueError(f"seed = {seed!r}: must be a non-negative integer")
+    rng = np.random.default_rng([int(seed), 0x1A4])
+    return rng.standard_normal((int(n), 3)) * imu_sigma(params)
+
+
+def imu_block(delay: int = 0) -> Block:
+    """``x, imu_noise → imu``: the accelerometer's specific force [m/s², body frame].
+
+    A delta-velocity output: the specific force averaged over the last sample, resolved in
+    the body frame at its end, f_k = R_kᵀ ((R_k v_k − R_{k−1} v_{k−1}) / T_s − g e_z) + noise
+    (exact for the plant's own states; on the first sample the vehicle is taken at rest),
+    delayed by ``delay`` whole samples like :func:`sensor_block`. The IMU sits at the vehicle
+    CG. bp: ``ts`` [s].
+    """
+    from tandemarm.model.rotations import euler_to_rotation
+
+    if not (isinstance(delay, int) and 0 <= delay <= 100):
+        raise WiringError(f"IMU delay = {delay!r} samples: allowed 0..100")
+
+    def init(params, bp):
+        st = (jnp.zeros(3), jnp.asarray(False))
+        return (st, jnp.zeros((delay, 3)), jnp.asarray(False)) if delay else st
+
+    def step(params, bp, state, s):
+        x = s["x"]
+        prev, started = state[0] if delay else state
+        R = euler_to_rotation(x[3], x[4], x[5])
+        ve = R @ x[6:9]
+        acc = jnp.where(started, (ve - prev) / bp["ts"], 0.0)
+        f = R.T @ (acc - jnp.array([0.0, 0.0, params.env.g])) + s["imu_noise"]
+        new = (ve, jnp.asarray(True))
+        if not delay:
+            return new, {"imu": f}
+        _, buf, filled = state
+        buf = jnp.where(filled, buf, jnp.broadcast_to(f, buf.shape))
+        return (new, jnp.concatenate([buf[1:], f[None]]), jnp.asarray(True)), {"imu": buf[0]}
+
+    return Block("imu", ("x", "imu_noise"), ("imu",), init, step)
+
+
 def _wrap(a):
     return jnp.mod(a + jnp.pi, 2 * jnp.pi) - jnp.pi
 
@@ -573,18 +624,26 @@ def actuator_block() -> Block:
                  ("omega", "delta", "tau", "sat_omega", "sat_delta", "sat_tau"), init, step)
 
 
-#: Exogenous signals of the composite loop, per sample.
-COMPOSITE_EXOGENOUS = ("p_ref", "q_ref", "payload", "payload_est", "wind", "noise")
+#: Exogenous signals of every scenario loop (the composite loop and tandemarm's whole-body
+#: controller alike, so that a scenario is the same data for every controller), per sample:
+#: ``p_ref`` (4: x, y, z [m], ψ [rad]), ``q_ref`` (9: q, q̇, q̈ [rad, rad/s, rad/s²]),
+#: ``ee_ref`` (9: gripper target p, ṗ, p̈ in the earth frame [m, m/s, m/s²]), ``ee_mode``
+#: (1: the scenario is a gripper task, 0: a joint-space one), ``payload`` (kg, in the
+#: gripper), ``payload_est`` (kg, what the controllers are told), ``wind`` (3, m/s, earth),
+#: ``f_ee`` (3, N, earth: external force on the gripper), ``noise`` (18, sensor noise added
+#: to the state), ``imu_noise`` (3, m/s², the accelerometer's).
+SCENARIO_EXOGENOUS = ("p_ref", "q_ref", "ee_ref", "ee_mode", "payload", "payload_est", "wind",
+                      "f_ee", "noise", "imu_noise")
+#: The composite loop's (the paper's controllers ignore ``ee_ref``, ``ee_mode`` and
+#: ``imu_noise``).
+COMPOSITE_EXOGENOUS = SCENARIO_EXOGENOUS
 
 
 @functools.lru_cache(maxsize=16)
 def composite_loop(ts: float = 0.01, delay: int = 0, n_sub: int | None = None) -> Loop:
     """The composite closed loop of the paper (module docstring), cached per structure.
 
-    Exogenous signals (one row per sample): ``p_ref`` (4: x, y, z [m], ψ [rad]), ``q_ref``
-    (9: q, q̇, q̈ [rad, rad/s, rad/s²]), ``payload`` (kg, in the gripper), ``payload_est``
-    (kg, what the arm controller assumes), ``wind`` (3, m/s, earth frame), ``noise`` (18,
-    sensor noise added to the state).
+    Exogenous signals (one row per sample): :data:`SCENARIO_EXOGENOUS`.
     """
     blocks = [sensor_block(delay), outer_block(), l1_block(), inner_block(), arm_block(),
               actuator_block()]

@@ -36,6 +36,7 @@ __all__ = [
     "derived",
     "lost_control",
     "per_sample_batch",
+    "push_response",
     "rmse",
     "scenario_metrics",
     "step_response",
@@ -54,9 +55,9 @@ def _ee_world(params: Params, x):
 
 def _derivatives(params: Params, x, omega, delta, tau, wind, payload):
     from tandemarm.model import multibody as mb
+    from tandemarm.model.actuators import joint_torque_limits
     from tandemarm.model.plant import Env, plant_actuated
     from tandemarm.model.rotations import euler_to_rotation
-    from tandemarm.sim.closed_loop import joint_torque_limits
 
     lo, hi = joint_torque_limits(params, x[15:18])
     xdot = plant_actuated(params, x, omega, delta, jnp.clip(tau, lo, hi), Env(wind, payload))[0]
@@ -165,8 +166,8 @@ def derived(params: Params, design, tr: dict[str, np.ndarray], pre=None
     (ee, xdot, F, M), (F0, M0) = ((np.asarray(a)[:n] for a in pre[0]), pre[1])
     f_arm = _to_f(params, np.asarray(F) - np.asarray(F0), np.asarray(M) - np.asarray(M0))
     out = {"ee": np.asarray(ee), "f_arm": f_arm, "xdot": np.asarray(xdot)}
-    l1 = design.l1
-    if "A_ad" in l1:
+    l1 = getattr(design, "l1", None) or {}
+    if "A_ad" in l1 and "u_ref" in tr:
         from tandemarm.sim.closed_loop import XB_INDEX
 
         idx = [XB_INDEX[i] for i in l1["keep"]]
@@ -239,6 +240,15 @@ def _limits(params: Params, tr: dict[str, np.ndarray]) -> dict[str, Any]:
     out["rotor_speed_min_rpm"] = float(tr["omega"].min() * 30 / math.pi)
     out["vane_max_deg"] = float(np.degrees(np.abs(tr["delta"]).max()))
     out["attitude_max_deg"] = float(np.degrees(np.abs(tr["x"][:, 3:5]).max()))
+    if "gov_dev" in tr:  # the whole-body controller's posture governor
+        dev = np.asarray(tr["gov_dev"])
+        out["governor_reshaped_fraction"] = float(np.mean(dev > 1e-6))
+        out["governor_rms_change_deg"] = float(np.degrees(rmse(dev)))
+        out["governor_max_change_deg"] = float(np.degrees(dev.max()))
+    if "alloc_short" in tr:  # requested moment the allocation could not give
+        sh = np.abs(np.asarray(tr["alloc_short"])[:, 1])
+        out["roll_moment_short_fraction"] = float(np.mean(sh > 0.01))
+        out["roll_moment_short_max_Nm"] = float(sh.max())
     out["finite"] = bool(np.all(tr["ok"]))
     lost = lost_control(tr)
     out["lost_control"] = lost is not None
@@ -278,6 +288,9 @@ def scenario_metrics(params: Params, sc, traj: dict, controllers) -> dict[str, A
                                                    strict=True)),
                              "max_norm_m": float(np.linalg.norm(ee_e, axis=1).max()),
                              "rms_norm_m": float(rmse(np.linalg.norm(ee_e, axis=1)))}
+        if sc.name == "4":
+            r["push"] = push_response(t, tr["ee"] - tr["ee_ref"], sc.info["push_on_s"],
+                                      sc.info["push_off_s"])
         if c == "ac" and "f_lumped" in tr:
             fe = tr["f_hat"] - tr["f_lumped"]
             skip = t >= 1.0
@@ -301,8 +314,46 @@ def scenario_metrics(params: Params, sc, traj: dict, controllers) -> dict[str, A
             c: {s[0]: m["runs"][f"{s[0]} step"][c]["step"]["response_time_5pct_s"]
                 for s in STEPS} for c in controllers}
         m["paper_response_s"] = PAPER_CLAIMS["scenario1_response_s"]
-    if sc.name.startswith("3"):
+    if sc.name.startswith("3") or sc.name == "4":
         m["ee_error_max_norm_m"] = {c: m["runs"][sc.runs[0].label][c]["ee_error"]["max_norm_m"]
                                     for c in controllers}
         m["paper_ee_error_m"] = PAPER_CLAIMS["scenario3_ee_error_m"].get(sc.name)
+    if sc.name == "4":
+        m["push"] = {lab: {c: m["runs"][lab][c]["push"] for c in controllers}
+                     for lab in (r.label for r in sc.runs)}
+        m["ee_error_max_norm_m"] = {
+            c: max(m["runs"][r.label][c]["ee_error"]["max_norm_m"] for r in sc.runs)
+            for c in controllers}
     return m
+
+
+PUSH_BAND_M = 0.005  # m, scenario 4: "back within 5 mm"
+
+
+def push_response(t: np.ndarray, e: np.ndarray, t_on: float, t_off: float,
+                  band: float = PUSH_BAND_M) -> dict[str, float]:
+    """Figures of the gripper's response to a push held from ``t_on`` to ``t_off`` [s]:
+    the largest displacement |e| [m] while pushed and after the release, and the recovery
+    times [s] after the onset and after the release (last exit from the ``band``; ∞ if it
+    never returns, 0 if it never leaves)."""
+    n = np.linalg.norm(e, axis=1)
+
+    def part(lo, hi):
+        m = (t >= lo) & (t < hi)
+        tt, nn = t[m], n[m]
+        out = np.nonzero(nn > band)[0]
+        if not out.size:
+            rec = 0.0
+        elif out[-1] + 1 < tt.size:
+            rec = float(tt[out[-1] + 1] - lo)
+        else:
+            rec = math.inf
+        return float(nn.max()) if nn.size else math.nan, rec
+
+    d_on, r_on = part(t_on, t_off)
+    d_off, r_off = part(t_off, t[-1] + 1e-9)
+    before = n[t < t_on]
+    return {"max_displacement_m": d_on, "recovery_s": r_on,
+            "max_displacement_release_m": d_off, "recovery_release_s": r_off,
+            "error_before_m": float(before.max()) if before.size else math.nan,
+            "band_m": band}

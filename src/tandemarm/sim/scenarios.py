@@ -31,6 +31,19 @@ every choice below is ours and stated):
     mass at the grasp; the platform controllers are not); 3.3 Dryden gusts
     (:mod:`tandemarm.env.wind`, ``light`` by default, at 2 m altitude, convection speed
     V_REF), seeded.
+``"4"`` — a push at the gripper (ours, not the paper's)
+    14 s. The gripper moves (1.5 s quintic in joint space from t = 0.5 s) to the first point
+    of scenario 3, (y, z) = (0.10, 0.32) m in Σb, and is held there while a 2 N force acts on
+    it from t = 4 s to 9 s (a contact with a surface): three runs,
+    pushed up (a surface below, −z), back (a surface ahead, −x) and sideways towards the
+    vehicle (a surface on the arm's side, −y). The plant takes the force on the gripper
+    (:class:`tandemarm.model.plant.Env`, ``f_ee``); no controller is told of it.
+
+Every scenario is the same data for every controller (:mod:`tandemarm.sim.controllers`):
+the joint reference ``q_ref`` (flown by the paper's controllers) and, for the gripper tasks
+3.x and 4, the gripper target in the earth frame with its velocity and acceleration
+(``ee_ref``, the ideal hover pose plus the forward kinematics of ``q_ref``; ``ee_mode`` = 1),
+which tandemarm's whole-body controller tracks.
 """
 
 from __future__ import annotations
@@ -53,6 +66,8 @@ __all__ = [
     "EE_POINTS",
     "JOINT_CORNER_HZ",
     "PAPER_CLAIMS",
+    "PAPER_SCENARIOS",
+    "PUSHES",
     "SCENARIOS",
     "RunSpec",
     "Scenario",
@@ -63,7 +78,10 @@ __all__ = [
     "run_scenarios",
 ]
 
-SCENARIOS = ("1", "2", "3.1", "3.2", "3.3")
+SCENARIOS = ("1", "2", "3.1", "3.2", "3.3", "4")
+#: The paper's scenarios (section 4).
+PAPER_SCENARIOS = ("1", "2", "3.1", "3.2", "3.3")
+#: The controllers flown when none are named: the paper's two.
 CONTROLLERS = ("bc", "ac")
 JOINT_CORNER_HZ = 0.2  # Hz, corner of the random joint motion (scenario 2; module docstring)
 JOINT_MARGIN_DEG = 5.0  # deg, kept from each joint limit (scenario 2)
@@ -74,7 +92,13 @@ GRASP_T = 1.0  # s, scenario 3.2: the object is grasped at the initial posture
 GRASP_MASS = 0.1  # kg, "a 100 g object" (sec. 4)
 STEP_T = 1.0  # s, scenario 1 step time
 STEPS = (("x", 0, 1.0), ("y", 1, 1.0), ("z", 2, -1.0), ("psi", 3, math.radians(30.0)))
-DURATION = {"1": 15.0, "2": 60.0, "3.1": 25.0, "3.2": 25.0, "3.3": 25.0}
+DURATION = {"1": 15.0, "2": 60.0, "3.1": 25.0, "3.2": 25.0, "3.3": 25.0, "4": 14.0}
+PUSH_FORCE = 2.0  # N, scenario 4
+PUSH_MOVE_T = 0.5  # s, scenario 4: the gripper moves to its point (1.5 s) from here
+PUSH_ON, PUSH_OFF = 4.0, 9.0  # s, scenario 4: the push is held for 5 s
+#: Scenario 4's runs: label and the direction of the force on the gripper (earth frame).
+PUSHES = (("push up", (0.0, 0.0, -1.0)), ("push back", (-1.0, 0.0, 0.0)),
+          ("push side", (0.0, -1.0, 0.0)))
 GUST_ALTITUDE = 2.0  # m, hover height for the Dryden scales (scenario 3.3)
 
 #: The paper's claims (section 4) that the generated tables put beside ours.
@@ -97,7 +121,9 @@ class RunSpec:
     payload: np.ndarray  # (N,) kg in the gripper
     payload_est: np.ndarray  # (N,) kg the arm controller assumes
     wind: np.ndarray  # (N, 3) m/s, earth frame
-    ee_ref: np.ndarray | None = None  # (N, 3) gripper reference, earth frame [m]
+    ee_ref: np.ndarray | None = None  # (N, 3) gripper path in Σb [m] (the earth-frame
+    #: target is the ideal hover pose plus this)
+    f_ee: np.ndarray | None = None  # (N, 3) N, external force on the gripper, earth frame
 
 
 @dataclass(frozen=True)
@@ -237,6 +263,27 @@ def build_scenario(name: str, params: Params, *, ts: float = 0.01, seed: int = 0
                         (RunSpec("random joints", np.zeros((n, 4)), q, zeros, zeros, calm),),
                         {"corner_hz": JOINT_CORNER_HZ, "seed": seed,
                          "joint_margin_deg": JOINT_MARGIN_DEG})
+    if name == "4":
+        from tandemarm.control.arm import inverse_kinematics
+        from tandemarm.model.multibody import end_effector
+
+        q0 = np.asarray(params.arm.q0, dtype=float)
+        qh = inverse_kinematics(params.arm, np.asarray(EE_POINTS[0], float), q0)
+        t = np.arange(n) * ts
+        v, vd, vdd = _smoothstep(t, PUSH_MOVE_T, EE_MOVE_S)  # from the rest posture
+        q = np.concatenate([q0 + v[:, None] * (qh - q0), vd[:, None] * (qh - q0),
+                            vdd[:, None] * (qh - q0)], axis=1)
+        path = np.asarray(jax.vmap(lambda qq: end_effector(params.arm, qq))(
+            jnp.asarray(q[:, :3])))
+        on = ((t >= PUSH_ON) & (t < PUSH_OFF)).astype(float)
+        runs = tuple(RunSpec(label, np.zeros((n, 4)), q, zeros, zeros, calm,
+                             ee_ref=np.array(path),
+                             f_ee=on[:, None] * PUSH_FORCE * np.asarray(d, float)[None, :])
+                     for label, d in PUSHES)
+        return Scenario(name, "gripper pushed by a 2 N contact force for 5 s", dur, runs,
+                        {"force_N": PUSH_FORCE, "push_on_s": PUSH_ON, "push_off_s": PUSH_OFF,
+                         "gripper_b_m": list(EE_POINTS[0]),
+                         "directions": {lb: list(d) for lb, d in PUSHES}})
     path, q = _ee_path(params, n, ts)
     payload = zeros.copy()
     wind = calm
@@ -280,91 +327,162 @@ class ScenarioResult:
 
 @dataclass
 class _Batch:
-    """The inputs of one batched run of scenarios (design-independent but for ``bp``)."""
+    """The inputs of one batched run: the runs of one loop structure (controller group)."""
 
-    scen: dict[str, Scenario]
     jobs: list[tuple[str, str, str, int]]  # (scenario, run label, controller, samples)
     loop: Any
     bp: Any
     x0: np.ndarray
     exo: dict[str, np.ndarray]
     n_max: int
-    delay_n: int
 
 
 def _check_args(names, controllers, seed) -> tuple[list[str], tuple[str, ...]]:
+    from tandemarm.sim.controllers import names as registered
+
     names = list(dict.fromkeys(names))
     bad = [n for n in names if n not in SCENARIOS]
     if bad or not names:
         raise ValueError(f"scenario(s) {bad or names}: allowed {SCENARIOS}")
     controllers = tuple(dict.fromkeys(controllers))
-    if not controllers or any(c not in CONTROLLERS for c in controllers):
-        raise ValueError(f"controllers {controllers}: allowed {CONTROLLERS}")
+    if not controllers or any(c not in registered() for c in controllers):
+        raise ValueError(f"controllers {controllers}: allowed {registered()}")
     if not (isinstance(seed, int) and seed >= 0):
         raise ValueError(f"seed = {seed!r}: must be a non-negative integer")
     return names, controllers
 
 
-def _batch(names, params, design, controllers, seed, noise, delay, gust, n_sub, say,
-           sat_aware=None) -> _Batch:
-    from tandemarm.sim.closed_loop import composite_block_params, composite_loop, sensor_noise
+def _gripper_targets(params: Params, q: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Gripper target (N, 9) [p, ṗ, p̈] in the earth frame for the joint path ``q`` (N, 9)
+    flown from the ideal hover pose at ``origin`` (level, heading 0): the forward kinematics
+    and its exact time derivatives (J q̇, J q̈ + J̇ q̇)."""
+    from tandemarm.model.multibody import end_effector, gripper_jacobian
 
-    ts = design.ts
+    def fk(z):
+        return end_effector(params.arm, z)
+
+    def one(row):
+        qq, qd, qdd = row[0:3], row[3:6], row[6:9]
+        pos, vel = jax.jvp(fk, (qq,), (qd,))
+        _, jdqd = jax.jvp(lambda z: jax.jvp(fk, (z,), (qd,))[1], (qq,), (qd,))
+        return jnp.concatenate([pos, vel, gripper_jacobian(params.arm, qq) @ qdd + jdqd])
+
+    out = np.array(jax.vmap(one)(jnp.asarray(q)))
+    out[:, 0:3] += np.asarray(origin, float)[None, :]
+    return out
+
+
+def _signals(name: str, r_i: int, run: RunSpec, params: Params, origin, n_max: int, seed: int,
+             noise: bool) -> dict[str, np.ndarray]:
+    """Every exogenous signal of one run (:data:`~tandemarm.sim.closed_loop.
+    SCENARIO_EXOGENOUS`), padded to ``n_max`` samples (the last reference held at rest)."""
+    from tandemarm.sim.closed_loop import imu_noise, sensor_noise
+
+    n = run.p_ref.shape[0]
+    pad = n_max - n
+    base = {"p_ref": run.p_ref, "q_ref": run.q_ref, "payload": run.payload,
+            "payload_est": run.payload_est, "wind": run.wind,
+            "f_ee": np.zeros((n, 3)) if run.f_ee is None else run.f_ee}
+    if run.ee_ref is not None:
+        base["ee_ref"] = _gripper_targets(params, run.q_ref, origin)
+        base["ee_mode"] = np.ones(n)
+    else:
+        base["ee_ref"] = np.zeros((n, 9))
+        base["ee_mode"] = np.zeros(n)
+    base = {k: np.concatenate([v, np.repeat(v[-1:], pad, axis=0)]) if pad else v
+            for k, v in base.items()}
+    if pad:
+        base["q_ref"][n:, 3:] = 0.0  # hold the last joint reference at rest
+        base["ee_ref"][n:, 3:] = 0.0
+    # one noise stream per (seed, scenario, run): distinct for every run of a call, the same
+    # for every controller
+    stream = (seed * len(SCENARIOS) + SCENARIOS.index(name)) * 10 + r_i
+    base["noise"] = sensor_noise(params, n_max, stream) if noise else np.zeros((n_max, 18))
+    base["imu_noise"] = imu_noise(params, n_max, stream) if noise else np.zeros((n_max, 3))
+    return base
+
+
+def _batches(names, params, designs: dict[str, Any], controllers, seed, noise, delay, gust,
+             n_sub, say, sat_aware=None, ts: float | None = None
+             ) -> tuple[dict[str, Scenario], list[_Batch], int]:
+    """The scenarios' signals and one batch per loop structure (controller group)."""
+    from tandemarm.sim.controllers import controller
+
+    ts = float(next(iter(designs.values())).ts if ts is None else ts)
     delay_n = round(float(params.sensor.delay) / ts) if delay else 0
-    loop = composite_loop(ts, delay_n, n_sub)
     say(f"building scenario signals {', '.join(names)} (seed {seed})")
     scen = {n: build_scenario(n, params, ts=ts, seed=seed, gust=gust) for n in names}
     n_max = max(_n(s.duration, ts) for s in scen.values())
-    jobs, bps, x0s, exos = [], [], [], []
-    extra = {} if sat_aware is None else {"sat_aware": bool(sat_aware)}
-    bp_ctrl = {c: composite_block_params(design, adaptive=(c == "ac"), **extra)
-               for c in controllers}
+    groups: dict[str, list[str]] = {}
+    for c in controllers:
+        groups.setdefault(controller(c).group, []).append(c)
+    signals = {}
     for name, sc in scen.items():
         for r_i, run in enumerate(sc.runs):
-            n = run.p_ref.shape[0]
-            pad = n_max - n
-            base = {"p_ref": run.p_ref, "q_ref": run.q_ref, "payload": run.payload,
-                    "payload_est": run.payload_est, "wind": run.wind}
-            base = {k: np.concatenate([v, np.repeat(v[-1:], pad, axis=0)]) if pad else v
-                    for k, v in base.items()}
-            if base["q_ref"].shape[0] and pad:
-                base["q_ref"][n:, 3:] = 0.0  # hold the last joint reference at rest
-            # one noise stream per (seed, scenario, run): distinct for every run of a call
-            nz = (sensor_noise(params, n_max, (seed * len(SCENARIOS) + SCENARIOS.index(name))
-                               * 10 + r_i)
-                  if noise else np.zeros((n_max, 18)))
-            base["noise"] = nz
-            for c in controllers:
-                jobs.append((name, run.label, c, n))
-                bps.append(bp_ctrl[c])
-                x0s.append(np.asarray(design.x_trim))
-                exos.append(base)
-    bp = jax.tree.map(lambda *a: jnp.stack(a), *bps)
-    exo = {k: np.stack([e[k] for e in exos]) for k in exos[0]}
-    return _Batch(scen, jobs, loop, bp, np.stack(x0s), exo, n_max, delay_n)
+            origin = np.asarray(designs[controllers[0]].x_trim)[0:3]
+            signals[(name, r_i)] = _signals(name, r_i, run, params, origin, n_max, seed, noise)
+    out = []
+    for cs in groups.values():
+        ctrl = {c: controller(c) for c in cs}
+        loop = ctrl[cs[0]].loop(ts, delay_n, n_sub)
+        bp_c = {}
+        for c in cs:
+            bp = ctrl[c].block_params(designs[c])
+            if sat_aware is not None and "l1" in bp:
+                bp["l1"] = {**bp["l1"], "sat_aware": jnp.asarray(1.0 if sat_aware else 0.0)}
+            bp_c[c] = bp
+        jobs, bps, x0s, exos = [], [], [], []
+        for name, sc in scen.items():
+            for r_i, run in enumerate(sc.runs):
+                for c in cs:
+                    jobs.append((name, run.label, c, run.p_ref.shape[0]))
+                    bps.append(bp_c[c])
+                    x0s.append(np.asarray(designs[c].x_trim))
+                    exos.append(signals[(name, r_i)])
+        bp = jax.tree.map(lambda *a: jnp.stack(a), *bps)
+        exo = {k: np.stack([e[k] for e in exos]) for k in exos[0]}
+        out.append(_Batch(jobs, loop, bp, np.stack(x0s), exo, n_max))
+    return scen, out, delay_n
+
+
+def _placeholders(params: Params, controllers, like) -> dict[str, Any]:
+    """A design of the right structure for each controller (compiling ahead of the design)."""
+    from tandemarm.control.composite import placeholder_design
+    from tandemarm.control.wbc import placeholder_wbc
+    from tandemarm.sim.controllers import controller
+
+    out = {}
+    for c in controllers:
+        if like is not None and c in like:
+            out[c] = like[c]
+        elif controller(c).group == "wbc":
+            out[c] = placeholder_wbc(params)
+        else:
+            out[c] = placeholder_design(params)
+    return out
 
 
 def compile_scenarios(names: Sequence[str], params: Params | None = None, *,
                       controllers: Sequence[str] = CONTROLLERS, seed: int = 0,
                       noise: bool = False, delay: bool = False, gust: str = "light",
-                      like=None, n_sub: int | None = None,
+                      like: dict[str, Any] | None = None, n_sub: int | None = None,
                       progress: Callable[[str], None] | None = None) -> float:
-    """Compile what :func:`run_scenarios` with the same arguments runs, before its design
-    exists: the batched closed loop and the per-sample kernel of the metrics.
+    """Compile what :func:`run_scenarios` with the same arguments runs, before its designs
+    exist: the batched closed loop of every controller group and the per-sample kernel of
+    the metrics.
 
-    A compiled program depends on the shapes of its inputs, not on their values, so a
-    design of the same structure (``like``, default
-    :func:`~tandemarm.control.composite.placeholder_design`) stands in for the real one;
-    nothing is simulated. A later :func:`run_scenarios` in this process then starts
-    simulating at once (``tandemarm reproduce`` compiles while the controller is designed
-    in another process).
+    A compiled program depends on the shapes of its inputs, not on their values, so designs of
+    the same structure (``like``, by controller name; default
+    :func:`~tandemarm.control.composite.placeholder_design` and
+    :func:`~tandemarm.control.wbc.placeholder_wbc`) stand in for the real ones; nothing is
+    simulated. A later :func:`run_scenarios` in this process then starts simulating at once
+    (``tandemarm reproduce`` compiles while the controllers are designed in another process).
 
     Returns
     -------
     float
         Seconds spent.
     """
-    from tandemarm.control.composite import placeholder_design
     from tandemarm.params import load_params
     from tandemarm.sim import metrics as met
 
@@ -372,22 +490,26 @@ def compile_scenarios(names: Sequence[str], params: Params | None = None, *,
     say = progress or (lambda s: None)
     params = load_params() if params is None else params
     names, controllers = _check_args(names, controllers, seed)
-    like = placeholder_design(params) if like is None else like
-    b = _batch(names, params, like, controllers, seed, noise, delay, gust, n_sub, say)
-    say(f"compiling the loop for {len(b.jobs)} runs x {b.n_max * like.ts:g} s ahead of the "
-        "design")
-    shapes = b.loop.compile(params, b.bp, b.x0, b.exo, batched=True)
-    met.compile_per_sample_batch(params, shapes, b.exo)
+    designs = _placeholders(params, controllers, like)
+    _, batches, _ = _batches(names, params, designs, controllers, seed, noise, delay, gust,
+                             n_sub, say)
+    for b in batches:
+        say(f"compiling the loop for {len(b.jobs)} runs x {b.n_max * b.loop.ts:g} s ahead of "
+            "the design")
+        shapes = b.loop.compile(params, b.bp, b.x0, b.exo, batched=True)
+        met.compile_per_sample_batch(params, shapes, b.exo)
     return time.perf_counter() - t0
 
 
 def run_scenarios(names: Sequence[str], params: Params | None = None, *,
                   controllers: Sequence[str] = CONTROLLERS, gains: str = "ours", seed: int = 0,
                   noise: bool = False, delay: bool = False, gust: str = "light",
-                  design=None, n_sub: int | None = None, sat_aware: bool | None = None,
+                  design=None, designs: dict[str, Any] | None = None,
+                  n_sub: int | None = None, sat_aware: bool | None = None,
                   progress: Callable[[str], None] | None = None
                   ) -> dict[str, ScenarioResult]:
-    """Run scenarios with the given controllers, all in one batch (module docstring).
+    """Run scenarios with the given controllers, one batch per loop structure (module
+    docstring).
 
     Parameters
     ----------
@@ -395,9 +517,10 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
         Scenario names from :data:`SCENARIOS`.
     params : Params, optional
         Default ``load_params()``.
-    controllers : sequence of {"bc", "ac"}
+    controllers : sequence of str
+        Registered controller names (:mod:`tandemarm.sim.controllers`), default BC and AC.
     gains : {"ours", "paper"}
-        Reading of the gains (:mod:`tandemarm.control.composite`).
+        Reading of the paper's gains (:mod:`tandemarm.control.composite`).
     seed : int
         Seeds the random joint motion, the gusts and the sensor noise.
     noise, delay : bool
@@ -405,10 +528,13 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
     gust : {"light", "moderate", "severe"}
         Dryden severity of scenario 3.3.
     design : CompositeDesign, optional
-        Use this design instead of :func:`~tandemarm.control.composite.design_composite`.
+        The paper's controllers' design (for ``bc`` and ``ac``), instead of
+        :func:`~tandemarm.control.composite.design_composite`.
+    designs : dict name → design, optional
+        Any controller's design by name (overrides ``design``); the others are designed or
+        loaded from the cache.
     n_sub : int, optional
-        Plant RK4 steps per controller sample (default: :func:`~tandemarm.sim.closed_loop.
-        composite_loop`'s).
+        Plant RK4 steps per controller sample (default: the loop's).
     sat_aware : bool, optional
         Whether the AC's L1 predictor takes the actuators' clipping as a known input
         (default :data:`~tandemarm.sim.closed_loop.SAT_AWARE`); False is eqs 29–56 as
@@ -419,42 +545,53 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
     -------
     dict name → ScenarioResult
     """
-    from tandemarm.control.composite import design_composite
     from tandemarm.params import load_params
     from tandemarm.sim import metrics as met
     from tandemarm.sim.closed_loop import SAT_AWARE
+    from tandemarm.sim.controllers import designs_for
 
     say = progress or (lambda s: None)
     params = load_params() if params is None else params
     names, controllers = _check_args(names, controllers, seed)
-    if design is None:
-        design = design_composite(params, gains, progress=say)
-    b = _batch(names, params, design, controllers, seed, noise, delay, gust, n_sub, say,
-               sat_aware)
-    loop, ts = b.loop, design.ts
-    say(f"simulating {len(b.jobs)} runs x {b.n_max * ts:g} s in one batch (compiling the loop "
-        "first, ~30 s, unless compile_scenarios did)")
-    t0 = time.perf_counter()
-    res = loop.run(params, b.bp, b.x0, b.exo, batched=True, check=False)
-    say(f"simulated in {time.perf_counter() - t0:.1f} s; post-processing: end effector, "
-        "disturbances, metrics")
-    pre, at_trim = met.per_sample_batch(params, design, res.x, res.signals)
-    out: dict[str, ScenarioResult] = {}
-    for name, sc in b.scen.items():
-        traj = {}
+    given = dict(designs or {})
+    if design is not None:
+        for c in ("bc", "ac"):
+            given.setdefault(c, design)
+        if "ac-rt" in controllers and "ac-rt" not in given:
+            from tandemarm.control.composite import retune_for_l1
+
+            given["ac-rt"] = retune_for_l1(design, progress=say)
+    designs = designs_for(controllers, params, gains, given, progress=say)
+    scen, batches, delay_n = _batches(names, params, designs, controllers, seed, noise, delay,
+                                      gust, n_sub, say, sat_aware)
+    runs: dict[tuple[str, str, str], dict[str, np.ndarray]] = {}
+    ts = float(designs[controllers[0]].ts)
+    for b in batches:
+        say(f"simulating {len(b.jobs)} runs x {b.n_max * ts:g} s in one batch (compiling the "
+            "loop first, ~30-60 s, unless compile_scenarios did)")
+        t0 = time.perf_counter()
+        res = b.loop.run(params, b.bp, b.x0, b.exo, batched=True, check=False)
+        say(f"simulated in {time.perf_counter() - t0:.1f} s; post-processing: end effector, "
+            "disturbances, metrics")
+        ref_design = designs[b.jobs[0][2]]
+        pre, at_trim = met.per_sample_batch(params, ref_design, res.x, res.signals)
         for j, (nm, label, c, n) in enumerate(b.jobs):
-            if nm != name:
-                continue
             tr = {"t": res.t[:n], "x": res.x[j, :n + 1], "ok": res.ok[j, :n]}
-            tr.update({k: v[j, :n] for k, v in res.signals.items() if k != "noise"})
-            run = next(r for r in sc.runs if r.label == label)
+            tr.update({k: v[j, :n] for k, v in res.signals.items()
+                       if k not in ("noise", "imu_noise")})
+            run = next(r for r in scen[nm].runs if r.label == label)
             if run.ee_ref is not None:
-                tr["ee_ref"] = run.ee_ref + np.asarray(design.x_trim[0:3])
-            tr.update(met.derived(params, design, tr, pre=(tuple(a[j] for a in pre), at_trim)))
-            traj[(label, c)] = tr
+                tr["ee_ref"] = run.ee_ref + np.asarray(designs[c].x_trim[0:3])
+            tr.update(met.derived(params, designs[c], tr,
+                                  pre=(tuple(a[j] for a in pre), at_trim)))
+            runs[(nm, label, c)] = tr
+    out: dict[str, ScenarioResult] = {}
+    for name, sc in scen.items():
+        traj = {(label, c): runs[(name, label, c)] for label in (r.label for r in sc.runs)
+                for c in controllers}
         metrics = met.scenario_metrics(params, sc, traj, controllers)
-        metrics.update(gains=gains, seed=seed, noise=noise, delay_samples=b.delay_n, ts_s=ts,
-                       plant_dt_s=ts / loop.n_sub,
+        metrics.update(gains=gains, seed=seed, noise=noise, delay_samples=delay_n, ts_s=ts,
+                       plant_dt_s=ts / batches[0].loop.n_sub,
                        l1_sat_aware=bool(SAT_AWARE if sat_aware is None else sat_aware))
         out[name] = ScenarioResult(sc, controllers, gains, traj, metrics)
     return out

@@ -1,0 +1,589 @@
+"""tandemarm's whole-body controller (``wbc``): the gripper held in the earth frame.
+
+The paper's composite controller treats the arm as an unknown disturbance of a linear hover
+model and has no integral action; on the nonlinear plant it leaves the gripper 0.16–4 m off
+(docs/simulation.md). This controller is built the way aerial manipulators are flown in the
+field (docs/wbc.md has the derivations and the measured results):
+
+1. **Estimation** (:mod:`tandemarm.control.estimator`): IMU-aided Kalman filters; the
+   controller runs on estimates, never on the raw 1 cm position fixes.
+2. **Reference model**: each axis' command (x, y, z, ψ) passes a critically damped
+   third-order model (ω_r per axis), whose position, velocity and acceleration are the
+   trajectory the loops track (no overshoot by construction, exact feedforward).
+3. **Position and heading PID** in the earth frame, a_des = r̈ + K_d ė + K_p e + K_i ∫e, with
+   conditional integration (anti-windup: no integration while the allocation falls short on
+   the axis that serves it, or the tilt is at its limit).
+4. **Whole-body inverse dynamics**: the wrench the vehicle needs for its desired
+   acceleration *with the arm moving as commanded* is one RNEA pass of the multibody model
+   (eqs 1–3) with ν̇ = [v̇_des, ω̇_des, q̈_cmd]: the arm's reaction (gravity, inertia,
+   Coriolis) is cancelled through the allocation, not left to the feedback.
+5. **Disturbance observer**: the wrench the measured accelerations need (RNEA with the
+   IMU's v̇ and the gyro's ω̇) minus the wrench the model says the last command produced,
+   low-passed (τ_dob). What it estimates — wind, the ducts' momentum drag, model errors — is
+   subtracted from the requirement; its lateral force also gives the wind's effect on the
+   vanes (the exit flow's angle) to the allocation.
+6. **Thrust vector**: the required force minus the vanes' side force of the feedforward
+   roll moment (the known part; the attitude feedback's share is left out, since feeding it
+   back closes a loop of gain ≈ 1.8 through the non-minimum-phase vane force) gives the
+   thrust direction, hence the desired roll and pitch (tilt ≤ ``tilt_max``).
+7. **Attitude PD** on the Euler angles (with the desired angles' rate as feedforward) →
+   ω̇_des.
+8. **Stall-aware allocation** (:mod:`tandemarm.control.allocation`): rotors by the exact
+   hover thrust law, vanes inside the unstalled window of their polar.
+9. **Gripper in the earth frame**: in task mode the arm's joint reference is the inverse
+   kinematics of the gripper target seen from the estimated vehicle pose
+   (p_b = R̂ᵀ (p_ee − p̂)), refined from the planned joint path by damped least squares, with
+   the velocity and acceleration of the relative motion; the vehicle's drift and tilt are
+   taken off the gripper by the arm. In joint mode (scenarios 1, 2) the joint reference is
+   flown as given.
+10. **Posture governor** (:mod:`tandemarm.control.governor`) on the joint reference.
+11. **Arm**: computed-torque PID (the gains of :func:`tandemarm.control.arm.ct_gains`), the
+    torques from the whole-body RNEA with the measured base acceleration.
+
+Everything here uses the controller's own copy of the parameters (the design model,
+``WbcParams.model``), never the simulated plant's, so robustness runs are honest.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from dataclasses import fields as dataclasses_fields
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from tandemarm.control import allocation as al
+from tandemarm.control import estimator as est
+from tandemarm.control import governor as gov
+from tandemarm.model import multibody as mb
+from tandemarm.model.actuators import joint_torque_limits
+from tandemarm.model.rotations import euler_rate_matrix, euler_to_rotation
+from tandemarm.params import Params
+
+__all__ = ["WbcDesign", "WbcGains", "WbcParams", "WbcState", "design_wbc", "pid_gains",
+           "placeholder_wbc", "wbc_init", "wbc_params", "wbc_step"]
+
+_VERSION = 1  # bump when the design procedure changes (invalidates the cache)
+
+
+def pid_gains(omega: float, zeta: float, ratio: float) -> tuple[float, float, float]:
+    """(K_p, K_d, K_i) of a PID on a double integrator with the closed-loop poles
+    (s² + 2ζω s + ω²)(s + ω/ratio): K_d = 2ζω + ω_i, K_p = ω² + 2ζω ω_i, K_i = ω² ω_i."""
+    wi = omega / ratio
+    return omega * omega + 2 * zeta * omega * wi, 2 * zeta * omega + wi, omega * omega * wi
+
+
+@dataclass(frozen=True)
+class WbcGains:
+    """Tuning of the whole-body controller (rad/s unless stated). Defaults: docs/wbc.md."""
+
+    pos_omega: tuple[float, float, float] = (2.5, 2.0, 3.0)  # x, y, z closed-loop ω
+    pos_zeta: float = 0.9
+    pos_integral_ratio: float = 5.0  # ω_i = ω / ratio
+    att_omega: tuple[float, float] = (10.0, 10.0)  # roll, pitch
+    att_zeta: float = 0.8
+    att_brake: float = 0.6  # the square-root rate limit plans braking with this share
+    pitch_accel: float = 20.0  # rad/s², pitch authority the rate limit assumes
+    yaw_omega: float = 4.0
+    yaw_zeta: float = 0.9
+    yaw_integral_ratio: float = 5.0
+    ref_omega: tuple[float, float, float, float] = (3.4, 2.8, 4.6, 4.6)  # x, y, z, ψ
+    tau_dob: float = 0.05  # s, disturbance observer's low-pass
+    tau_tilt: float = 0.15  # s, second low-pass of the observer's estimate for the tilt
+    tau_base_accel: float = 0.02  # s, low-pass of the measured base acceleration (arm torques)
+    tilt_max_deg: float = 25.0
+    integral_max: float = 2.0  # m/s² (position) and rad/s² (heading): |K_i ∫e| bound
+    arm_omega: float = 25.0
+    arm_zeta: float = 1.0
+    arm_integral_ratio: float = 3.0
+    ik_damping: float = 0.03  # m, damped least squares near the stretched-arm singularity
+    ik_reach: float = 0.6  # rad, largest correction of the planned joint path (norm)
+    arm_speed_share: float = 0.7  # joint-rate reference ≤ this × the servos' no-load speed
+    arm_accel_max: float = 40.0  # rad/s², joint-acceleration reference bound
+    stall_margin_deg: float = 1.0  # vane window below the polar's lift peak
+    governor_margin: float = 0.85  # static roll moment ≤ this × the vanes' moment at the window
+    governor_catch_up: float = 2.0  # rad/s, the governed reference's return speed
+    wind_aware: bool = True  # the vane window follows the observer's lateral airspeed
+
+
+@dataclass(frozen=True)
+class WbcDesign:
+    """What the loop needs, as plain data (JSON round trip; docs/wbc.md)."""
+
+    ts: float  # s
+    gains: dict[str, Any]  # WbcGains as a dict
+    x_trim: np.ndarray  # (18,) hover trim of the design model
+    ub_trim: np.ndarray  # (4,)
+    wrench: dict[str, Any]  # WrenchModel fields
+    estimator: dict[str, float]  # EstimatorParams fields
+    ref_phi: np.ndarray  # (4, 3, 3) reference models, exact discretisation
+    ref_gamma: np.ndarray  # (4, 3)
+    lateral_drag: float  # N/(m/s), the ducts' lateral force per lateral airspeed, vanes
+    #: excluded (central difference over ±0.3 m/s)
+    governor_limit: float  # N m
+    model: dict[str, Any]  # the design's parameter set (tandemarm.params.to_dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> str:
+        """Serialise (arrays as nested lists)."""
+        from tandemarm.sim.io import jsonable
+
+        return json.dumps(jsonable(asdict(self)), indent=1)
+
+    @classmethod
+    def from_json(cls, text: str) -> WbcDesign:
+        """Inverse of :meth:`to_json`."""
+        d = json.loads(text)
+        for k in ("x_trim", "ub_trim", "ref_phi", "ref_gamma"):
+            d[k] = np.asarray(d[k], dtype=float)
+        return cls(**d)
+
+    def params(self) -> Params:
+        """The design's parameter set."""
+        from tandemarm.params import from_dict
+
+        return from_dict(self.model)
+
+
+def _reference_models(omegas, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH discretisation of ω³/(s + ω)³ per axis: (Φ (n, 3, 3), Γ (n, 3))."""
+    import scipy.linalg
+
+    phis, gams = [], []
+    for w in omegas:
+        A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-w ** 3, -3 * w * w, -3 * w]])
+        B = np.array([0.0, 0.0, w ** 3])
+        M = np.zeros((4, 4))
+        M[:3, :3], M[:3, 3] = A * ts, B * ts
+        E = scipy.linalg.expm(M)
+        phis.append(E[:3, :3])
+        gams.append(E[:3, 3])
+    return np.array(phis), np.array(gams)
+
+
+def design_cache_dir() -> Path:
+    """Cached designs (the composite designs' folder)."""
+    from tandemarm.control.composite import design_cache_dir as d
+
+    return d()
+
+
+def design_wbc(params: Params | None = None, *, gains: WbcGains | None = None,
+               ts: float | None = None, trim=None, cache: bool = True,
+               progress=None) -> WbcDesign:
+    """Design the whole-body controller for ``params`` (module docstring; docs/wbc.md).
+
+    Design-time numbers from the plant at the hover trim of the rest posture: the wrench
+    model (:func:`tandemarm.control.allocation.wrench_model`), the lateral drag derivative
+    by central differences over ±0.3 m/s (the one-sided Jacobian understates it by 1.42×,
+    docs/paper-audit.md finding 18), the governor's limit, the estimator's noise model and
+    the exact discretisation of the reference models. Cached on disk like
+    :func:`tandemarm.control.composite.design_composite`.
+    """
+    from tandemarm.model.ducted_fan import ducted_fan
+    from tandemarm.model.plant import Env, aero_wrench, mixer
+    from tandemarm.model.vanes import vane_force
+    from tandemarm.params import load_params, to_dict
+    from tandemarm.sim.io import jsonable
+    from tandemarm.trim import hover_trim
+
+    params = load_params() if params is None else params
+    gains = WbcGains() if gains is None else gains
+    ts = float(params.sensor.sample_time if ts is None else ts)
+    if not 0 < ts <= 0.1:
+        raise ValueError(f"ts = {ts} s: allowed (0, 0.1]")
+    say = progress or (lambda s: None)
+    key = hashlib.sha256(json.dumps(jsonable({"p": to_dict(params), "g": asdict(gains),
+                                              "ts": ts, "v": _VERSION}),
+                                    sort_keys=True, default=str).encode()).hexdigest()[:20]
+    path = design_cache_dir() / f"wbc-{key}.json"
+    if cache and path.exists():
+        try:
+            return WbcDesign.from_json(path.read_text())
+        except (ValueError, KeyError, TypeError):
+            pass
+    say("whole-body controller: hover trim, wrench model, lateral drag, governor limit")
+    tr = hover_trim(params) if trim is None else trim
+    wm = al.wrench_model(params, tr, stall_margin_deg=gains.stall_margin_deg)
+    x = jnp.asarray(tr.x)
+    om, de = mixer(params, jnp.asarray(tr.ub))
+
+    def Fy(vy):
+        xx = x.at[7].set(vy)
+        return aero_wrench(params, xx, om, de, Env(jnp.zeros(3), jnp.asarray(0.0))).wrench[1]
+
+    def Fy_vanes(vy):  # the vanes' share at zero deflection (the exit flow they straighten)
+        st = ducted_fan(params, om[0], om[1], jnp.array([0.0, vy, 0.0]))
+        return 2.0 * vane_force(params, jnp.asarray(0.0), -st.kappa * vy, st.We)[1]
+
+    h = 0.3
+    lat_total = float((Fy(h) - Fy(-h)) / (2 * h))
+    lat = lat_total - float((Fy_vanes(h) - Fy_vanes(-h)) / (2 * h))
+    # governor: the vanes' roll moment at the window's edge (hover, no wind), × the margin
+    _, m_edge = al.vanes(params, wm, -wm.alpha_lim, jnp.asarray(1.0), jnp.asarray(0.0))
+    limit = float(gains.governor_margin * abs(float(m_edge)))
+    phi, gam = _reference_models(gains.ref_omega, ts)
+    ep = est.estimator_params(params, ts)
+    des = WbcDesign(
+        ts=ts, gains=asdict(gains), x_trim=np.asarray(tr.x, float),
+        ub_trim=np.asarray(tr.ub, float),
+        wrench={k: np.asarray(v).tolist() for k, v in asdict(wm).items()},
+        estimator={k: float(v) for k, v in asdict(ep).items()}, ref_phi=phi, ref_gamma=gam,
+        lateral_drag=lat, governor_limit=limit, model=to_dict(params),
+        info={"vane_moment_at_window_Nm": float(m_edge),
+              "vane_window_deg": math.degrees(float(wm.alpha_lim)),
+              "stall_angle_deg": math.degrees(al.stall_angle(params)),
+              "lateral_force_per_airspeed": lat_total,
+              "lateral_force_per_airspeed_one_sided": float(jax.jacfwd(Fy)(0.0)),
+              "estimator_steady": {k: np.asarray(v).tolist()
+                                   for k, v in est.steady_gains(ep).items()}})
+    if cache:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(des.to_json())
+            tmp.replace(path)
+        except OSError:
+            pass
+    return des
+
+
+def placeholder_wbc(params: Params | None = None, *, gains: WbcGains | None = None,
+                    ts: float | None = None) -> WbcDesign:
+    """A design with the structure of :func:`design_wbc`'s (same shapes, same parameter-set
+    structure), built in milliseconds without a trim. Its values fly nothing; it compiles the
+    loop ahead of the real design (:func:`tandemarm.sim.scenarios.compile_scenarios`)."""
+    from tandemarm.params import load_params, to_dict
+
+    params = load_params() if params is None else params
+    gains = WbcGains() if gains is None else gains
+    ts = float(params.sensor.sample_time if ts is None else ts)
+    phi, gam = _reference_models(gains.ref_omega, ts)
+    names = [f.name for f in dataclasses_fields(al.WrenchModel)]
+    wrench = {k: ([0.9, 0.0, 0.0, 0.0] if k == "ub0" else 1.0) for k in names}
+    return WbcDesign(ts=ts, gains=asdict(gains), x_trim=np.zeros(18), ub_trim=np.zeros(4),
+                     wrench=wrench,
+                     estimator={k: float(v) for k, v in
+                                asdict(est.estimator_params(params, ts)).items()},
+                     ref_phi=phi, ref_gamma=gam, lateral_drag=-1.0, governor_limit=1.0,
+                     model=to_dict(params), info={"placeholder": True})
+
+
+# ---------------------------------------------------------------------------- in the loop
+
+
+class WbcParams(NamedTuple):
+    """Traced parameters of the controller (built by :func:`wbc_params`)."""
+
+    model: Params  # the design model
+    wm: al.WrenchModel
+    ep: est.EstimatorParams
+    ref_phi: Array
+    ref_gamma: Array
+    ref_omega: Array  # (4,) [rad/s]
+    kp: Array  # (4,) x, y, z, ψ
+    kd: Array
+    ki: Array
+    att_k_angle: Array  # (2,) roll, pitch: rate per angle error [1/s]
+    att_k_rate: Array  # (2,) angular acceleration per rate error [1/s]
+    att_brake: Array  # -, fraction of the authority the rate command may plan to brake with
+    pitch_accel: Array  # rad/s², pitch braking authority assumed (the rotors have plenty)
+    arm_kp: Array  # (3,)
+    arm_kd: Array
+    arm_ki: Array
+    a_dob: Array  # filter coefficients Ts/(τ + Ts)
+    a_tilt: Array
+    a_acc: Array
+    tilt_max: Array
+    integral_max: Array
+    ik_damping: Array
+    ik_reach: Array
+    qd_max: Array
+    qdd_max: Array
+    lateral_drag: Array
+    gov_limit: Array
+    gov_catch: Array
+    wind_aware: Array
+    q0: Array
+    ts: float
+
+
+def wbc_params(design: WbcDesign) -> WbcParams:
+    """The traced parameters of :func:`wbc_step` from a design."""
+    g = WbcGains(**{k: tuple(v) if isinstance(v, list) else v
+                    for k, v in design.gains.items()})
+    model = design.params()
+    f = jnp.asarray
+    pos = [pid_gains(w, g.pos_zeta, g.pos_integral_ratio) for w in g.pos_omega]
+    yaw = pid_gains(g.yaw_omega, g.yaw_zeta, g.yaw_integral_ratio)
+    kp = [p[0] for p in pos] + [yaw[0]]
+    kd = [p[1] for p in pos] + [yaw[1]]
+    ki = [p[2] for p in pos] + [yaw[2]]
+    # PD ω² e + 2ζω ė as a cascade: rate = (ω/2ζ) e, ω̇ = 2ζω (rate − ω)
+    k_rate = [2 * g.att_zeta * w for w in g.att_omega]
+    k_angle = [w / (2 * g.att_zeta) for w in g.att_omega]
+    from tandemarm.control.arm import ct_gains
+
+    arm_kp, arm_kd, arm_ki = ct_gains(g.arm_omega, g.arm_zeta, g.arm_integral_ratio)
+    ts = float(design.ts)
+    coef = lambda tau: f(ts / (tau + ts))  # noqa: E731
+    return WbcParams(
+        model=model, wm=al.WrenchModel(**{k: f(v) for k, v in design.wrench.items()}),
+        ep=est.EstimatorParams(**design.estimator), ref_phi=f(design.ref_phi),
+        ref_gamma=f(design.ref_gamma), ref_omega=f(np.asarray(g.ref_omega, float)), kp=f(kp),
+        kd=f(kd), ki=f(ki), att_k_angle=f(k_angle), att_k_rate=f(k_rate),
+        att_brake=f(g.att_brake), pitch_accel=f(g.pitch_accel), arm_kp=arm_kp, arm_kd=arm_kd,
+        arm_ki=arm_ki, a_dob=coef(g.tau_dob), a_tilt=coef(g.tau_tilt),
+        a_acc=coef(g.tau_base_accel), tilt_max=f(math.radians(g.tilt_max_deg)),
+        integral_max=f(g.integral_max), ik_damping=f(g.ik_damping), ik_reach=f(g.ik_reach),
+        qd_max=f(g.arm_speed_share * float(model.joint.speed_max)),
+        qdd_max=f(g.arm_accel_max), lateral_drag=f(design.lateral_drag),
+        gov_limit=f(design.governor_limit), gov_catch=f(g.governor_catch_up),
+        wind_aware=f(1.0 if g.wind_aware else 0.0), q0=f(np.asarray(model.arm.q0, float)),
+        ts=ts)
+
+
+class WbcState(NamedTuple):
+    """State of :func:`wbc_step`."""
+
+    ref: Array  # (4, 3) reference models [r, ṙ, r̈]
+    integ: Array  # (4,) ∫e [m s, rad s]
+    arm_integ: Array  # (3,)
+    d_hat: Array  # (6,) disturbance wrench estimate [N, N m], body
+    d_slow: Array  # (6,) the same through the thrust vector's slower low-pass
+    v_air: Array  # m/s, lateral airspeed of the vehicle (body y, relative to the air)
+    u_prev: Array  # (4,) last command
+    qdd_prev: Array  # (3,) last commanded joint acceleration
+    acc_f: Array  # (6,) filtered measured base acceleration
+    gov: gov.GovState
+    started: Array
+
+
+def wbc_init(wp: WbcParams) -> WbcState:
+    """Zero integrals and observer; the first sample initialises the reference models."""
+    z3, z4, z6 = jnp.zeros(3), jnp.zeros(4), jnp.zeros(6)
+    return WbcState(jnp.zeros((4, 3)), z4, z3, z6, z6, jnp.asarray(0.0), wp.wm.ub0, z3, z6,
+                    gov.governor_init(), jnp.asarray(False))
+
+
+def _wrap(a):
+    return jnp.mod(a + jnp.pi, 2 * jnp.pi) - jnp.pi
+
+
+def _jerk(wp: WbcParams, ref, cmd):
+    """Jerk (4,) of the third-order reference models ω³/(s + ω)³ at their state ``ref``
+    (4, 3) and command ``cmd`` (4,): ω³ (c − r) − 3ω² ṙ − 3ω r̈."""
+    w = wp.ref_omega
+    return w ** 3 * (cmd - ref[:, 0]) - 3 * w * w * ref[:, 1] - 3 * w * ref[:, 2]
+
+
+def _sqrt_controller(e, k, a):
+    """Rate command for an angle error ``e``: k e near zero, √(2 a (|e| − a/(2k²))) beyond
+    |e| = a/k² (continuous, with its slope): the rate from which the acceleration ``a`` can
+    still stop at the target (ArduPilot's square-root controller)."""
+    lin = a / (k * k)
+    big = jnp.sqrt(2.0 * a * jnp.maximum(jnp.abs(e) - 0.5 * lin, 0.0))
+    return jnp.where(jnp.abs(e) <= lin, k * e, jnp.sign(e) * big)
+
+
+def _gripper_reference(wp: WbcParams, xh, acc, ee_ref, qref):
+    """Joint reference (9,) that puts the gripper on ``ee_ref`` = [p, ṗ, p̈] (earth) as seen
+    from the estimated vehicle pose, refined from the planned joint path ``qref`` by two
+    damped-least-squares Newton steps (module docstring, item 9)."""
+    arm = wp.model.arm
+    R = euler_to_rotation(xh[3], xh[4], xh[5])
+    w = xh[9:12]
+    v_e = R @ xh[6:9]
+    a_e = R @ (acc[0:3] + jnp.cross(w, xh[6:9]))  # earth acceleration of the vehicle
+    d = ee_ref[0:3] - xh[0:3]
+    dd = ee_ref[3:6] - v_e
+    ddd = ee_ref[6:9] - a_e
+    pb = R.T @ d
+    pbd = R.T @ dd - jnp.cross(w, pb)
+    pbdd = (R.T @ ddd - 2.0 * jnp.cross(w, R.T @ dd) - jnp.cross(acc[3:6], pb)
+            + jnp.cross(w, jnp.cross(w, pb)))
+    lam2 = wp.ik_damping ** 2
+    lo, hi = jnp.asarray(arm.q_min), jnp.asarray(arm.q_max)
+
+    def pinv(J):
+        return J.T @ jnp.linalg.inv(J @ J.T + lam2 * jnp.eye(3))
+
+    q = qref[0:3]
+    for _ in range(2):
+        J = mb.gripper_jacobian(arm, q)
+        q = jnp.clip(q + pinv(J) @ (pb - mb.end_effector(arm, q)), lo, hi)
+    # the correction stays within ``ik_reach`` of the planned joint path, and the joint
+    # velocity and acceleration within the servos' means
+    dq = q - qref[0:3]
+    nq = jnp.linalg.norm(dq)
+    q = qref[0:3] + dq * jnp.minimum(1.0, wp.ik_reach / jnp.maximum(nq, 1e-12))
+    Jp = pinv(mb.gripper_jacobian(arm, q))
+    qd = jnp.clip(Jp @ pbd, -wp.qd_max, wp.qd_max)
+    # J̇ q̇ as the second directional derivative of the forward kinematics along q̇
+    _, jdqd = jax.jvp(lambda qq: jax.jvp(lambda z: mb.end_effector(arm, z), (qq,), (qd,))[1],
+                      (q,), (qd,))
+    qdd = jnp.clip(Jp @ (pbdd - jdqd), -wp.qdd_max, wp.qdd_max)
+    return jnp.concatenate([q, qd, qdd])
+
+
+def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array,
+             q_ref: Array, ee_ref: Array, ee_mode: Array, payload: Array
+             ) -> tuple[WbcState, dict[str, Array]]:
+    """One sample of the whole-body controller (module docstring).
+
+    Parameters
+    ----------
+    xh : (18,) estimated state; acc : (6,) measured [v̇_b, ω̇_b] over the last sample.
+    p_ref : (4,) x, y, z [m], ψ [rad] command; q_ref : (9,) joint reference [q, q̇, q̈];
+    ee_ref : (9,) gripper target [p, ṗ, p̈] in the earth frame; ee_mode : 1 task mode
+    (track ``ee_ref``), 0 joint mode; payload : mass in the gripper the controller assumes
+    [kg].
+
+    Returns
+    -------
+    state, outputs : ``u_b`` (4,), ``tau_cmd`` (3,) [N m], ``gov_dev`` () [rad], ``alloc_short``
+    (4,) [N, N m], ``d_hat`` (6,), ``att_des`` (3,) [rad], ``q_des`` (3,) [rad], ``v_air`` ()
+    [m/s] (the lateral airspeed estimate).
+    """
+    m = wp.model
+    ts = wp.ts
+    g = m.env.g
+    p, att, v_b, w, q, qd = xh[0:3], xh[3:6], xh[6:9], xh[9:12], xh[12:15], xh[15:18]
+    R = euler_to_rotation(att[0], att[1], att[2])
+    g_b = R.T @ jnp.array([0.0, 0.0, g])
+    nu = jnp.concatenate([v_b, w, qd])
+    v_e = R @ v_b
+    started = state.started
+    # ---- disturbance observer: measured wrench minus the model's of the last command
+    acc_f = jnp.where(started, state.acc_f + wp.a_acc * (acc - state.acc_f), 0.0)
+    W_meas = mb.rnea(m, q, nu, jnp.concatenate([acc, state.qdd_prev]), g_b, payload)[0:6]
+    # lateral airspeed from the lateral force balance: the measured lateral force is the
+    # ducts' momentum drag c v plus the vanes' force at the last deflection in the exit flow
+    # that airspeed makes (2 Newton steps from the last estimate)
+    r_prev = state.u_prev[0] / wp.wm.ub0[0]
+    d_prev = -wp.wm.delta_rol * state.u_prev[1]
+
+    def lat_residual(v):
+        return (wp.lateral_drag * v + al.vanes(m, wp.wm, d_prev, r_prev, -wp.wm.kappa * v)[0][1]
+                - W_meas[1])
+
+    v_air = state.v_air
+    for _ in range(2):
+        res_v, dres = jax.jvp(lat_residual, (v_air,), (jnp.ones_like(v_air),))
+        v_air = jnp.clip(v_air - res_v / jnp.minimum(dres, 0.3 * wp.lateral_drag), -6.0, 6.0)
+    v_air = jnp.where(started, state.v_air + wp.a_dob * (v_air - state.v_air), 0.0)
+    v_exit = -wp.wm.kappa * wp.wind_aware * v_air
+    W_cmd = al.model_wrench(m, wp.wm, state.u_prev, v_exit)
+    d_raw = W_meas - W_cmd
+    d_hat = jnp.where(started, state.d_hat + wp.a_dob * (d_raw - state.d_hat), 0.0)
+    # ---- reference models (x, y, z, ψ): start at the first command
+    cmd = p_ref.at[3].set(state.ref[3, 0] + _wrap(p_ref[3] - state.ref[3, 0]))
+    ref0 = jnp.where(started, state.ref,
+                     jnp.stack([p_ref, jnp.zeros(4), jnp.zeros(4)], axis=1))
+    cmd = jnp.where(started, cmd, p_ref)
+    ref = jnp.einsum("aij,aj->ai", wp.ref_phi, ref0) + wp.ref_gamma * cmd[:, None]
+    r, rd, rdd = ref0[:, 0], ref0[:, 1], ref0[:, 2]  # the model's value at this sample
+    # ---- position and heading PID (earth frame), conditional integration
+    Wm = euler_rate_matrix(att[0], att[1])
+    psi_dot = (Wm @ w)[2]
+    e = jnp.concatenate([r[0:3] - p, _wrap(r[3:4] - att[2:3])])
+    ed = jnp.concatenate([rd[0:3] - v_e, rd[3:4] - psi_dot[None]])
+    u_i = wp.ki * state.integ
+    a_cmd = rdd + wp.kd * ed + wp.kp * e + u_i
+    # ---- arm: joint reference (joint or task mode), governor, computed-torque PID
+    q_task = _gripper_reference(wp, xh, acc_f, ee_ref, q_ref)
+    qr = jnp.where(ee_mode > 0.5, q_task, q_ref)
+    gst, qr, gov_dev = gov.governor_step(m, state.gov, wp.q0, qr, payload, wp.gov_limit,
+                                         wp.gov_catch, ts)
+    hh = 0.5 * ts  # ZOH compensation: evaluate at the middle of the held sample
+    q_m = q + hh * qd
+    q_r = qr[0:3] + hh * qr[3:6] + 0.5 * hh * hh * qr[6:9]
+    qd_r = qr[3:6] + hh * qr[6:9]
+    ea = q_r - q_m
+    qdd_cmd = qr[6:9] + wp.arm_kd * (qd_r - qd) + wp.arm_kp * ea + wp.arm_ki * state.arm_integ
+    # ---- required force for the desired acceleration, with the arm as commanded
+    a_des = a_cmd[0:3]
+    vdot_des = R.T @ a_des - jnp.cross(w, v_b)
+    W1 = mb.rnea(m, q, nu, jnp.concatenate([vdot_des, jnp.zeros(3), qdd_cmd]), g_b,
+                 payload)
+    # the thrust vector takes the observer's estimate through a second, slower low-pass
+    # (τ_tilt): the tilt cannot follow faster, and the estimate's noise would reach the
+    # attitude command unfiltered
+    d_slow = jnp.where(started, state.d_slow + wp.a_tilt * (d_hat - state.d_slow), 0.0)
+    F_req_b = W1[0:3] - d_slow[0:3]
+    M_ff = W1[3:6] - d_slow[3:6]
+    # the vanes' side force of the feedforward roll moment (known), not of the feedback
+    F_vane_ff = jnp.array([0.0, -M_ff[0] / m.vane.z, 0.0])
+    F_th_e = R @ (F_req_b - F_vane_ff)  # what the thrust must give, earth frame
+    # ---- thrust direction → desired roll, pitch (tilt limited), heading from the model
+    zb = -F_th_e / jnp.maximum(jnp.linalg.norm(F_th_e), 1e-6)  # desired z_b (down), earth
+    tilt = jnp.arccos(jnp.clip(zb[2], -1.0, 1.0))
+    hor = jnp.maximum(jnp.linalg.norm(zb[0:2]), 1e-9)
+    tilt_sat = tilt > wp.tilt_max
+    zb = jnp.where(tilt_sat, jnp.concatenate([zb[0:2] * jnp.sin(wp.tilt_max) / hor,
+                                              jnp.cos(wp.tilt_max)[None]]), zb)
+    psi_d = r[3]
+    c, s_ = jnp.cos(psi_d), jnp.sin(psi_d)
+    zh = jnp.stack([c * zb[0] + s_ * zb[1], -s_ * zb[0] + c * zb[1], zb[2]])  # heading frame
+    phi_d = jnp.arcsin(jnp.clip(-zh[1], -1.0, 1.0))
+    theta_d = jnp.arctan2(zh[0], zh[2])
+    att_des = jnp.stack([phi_d, theta_d, psi_d])
+    # feedforward of the desired attitude's rate from the reference models' jerk (noise-free;
+    # differencing att_des would differentiate the estimates' noise): a_y = g tan φ,
+    # a_x = −g tan θ in the heading frame, at small tilt φ̇ ≈ j_y/g, θ̇ ≈ −j_x/g
+    jerk = _jerk(wp, ref0, cmd)
+    jh = jnp.stack([c * jerk[0] + s_ * jerk[1], -s_ * jerk[0] + c * jerk[1]])
+    att_rate_ff = jnp.stack([jh[1] / g, -jh[0] / g, rd[3]])
+    # ---- attitude (roll, pitch): angle → rate by a square-root controller that can always
+    # brake with the authority the vanes have left after the feedforward, rate → ω̇; heading
+    # PID → ψ̈
+    Mm = mb.mass_matrix(m, q, payload)
+    win = al.vane_window(m, wp.wm, W1[2] - d_hat[2], v_exit)
+    i_xx = Mm[3, 3]
+    a_lo = jnp.minimum((win.m_lo - M_ff[0]) / i_xx, -0.2)  # roll accel range left [rad/s²]
+    a_hi = jnp.maximum((win.m_hi - M_ff[0]) / i_xx, 0.2)
+    e_att = _wrap(att_des - att)
+    att_dot = Wm @ w
+    brake = jnp.stack([jnp.where(e_att[0] > 0, -a_lo, a_hi), wp.pitch_accel])
+    rate_cmd = _sqrt_controller(e_att[0:2], wp.att_k_angle, wp.att_brake * brake)
+    rate_cmd = rate_cmd + att_rate_ff[0:2]
+    phidd_rp = wp.att_k_rate * (rate_cmd - att_dot[0:2])
+    phidd = jnp.concatenate([phidd_rp, a_cmd[3:4]])
+    wdot_des = jnp.linalg.solve(Wm, phidd)
+    wdot_des = wdot_des.at[0].set(jnp.clip(wdot_des[0], a_lo, a_hi))
+    # ---- whole-body inverse dynamics with ω̇_des: the moments and the thrust
+    W2 = mb.rnea(m, q, nu, jnp.concatenate([vdot_des, wdot_des, qdd_cmd]), g_b, payload)
+    M_req = W2[3:6] - d_hat[3:6]
+    Fz_req = (W2[0:3] - d_hat[0:3] - F_vane_ff)[2]  # along the current body z
+    alloc = al.allocate(m, wp.wm, Fz_req, M_req, v_exit)
+    # ---- joint torques: whole-body RNEA with the measured base acceleration
+    tau_u = mb.rnea(m, q_m, nu, jnp.concatenate([acc_f, qdd_cmd]), g_b, payload)[6:9]
+    tmax = m.joint.torque_max
+    tau = jnp.clip(tau_u, -tmax, tmax)
+    # what the servos will deliver (their torque–speed line) and the joint acceleration that
+    # gives, for the observer next sample: q̈ = q̈_cmd + M_qq⁻¹ (τ_line − τ_u)
+    lo_l, hi_l = joint_torque_limits(m, qd)
+    M_qq = Mm[6:9, 6:9]
+    qdd_ach = qdd_cmd + jnp.linalg.solve(M_qq, jnp.clip(tau, lo_l, hi_l) - tau_u)
+    # ---- integrators with conditional integration (anti-windup)
+    tol = jnp.array([0.05, 0.01, 0.01, 0.01])
+    short = jnp.abs(alloc.short) > tol  # Fz, Mx, My, Mz
+    frozen = jnp.stack([short[0] | short[2] | tilt_sat, short[0] | short[1] | tilt_sat,
+                        short[0], short[3]])
+    grow = jnp.sign(e) == jnp.sign(state.integ)
+    integ = state.integ + jnp.where(frozen & grow, 0.0, ts * e)
+    integ = jnp.clip(integ, -wp.integral_max / wp.ki, wp.integral_max / wp.ki)
+    arm_wind = (jnp.abs(tau_u) > tmax) & (ea * tau_u > 0)
+    arm_integ = state.arm_integ + jnp.where(arm_wind, 0.0, ts * ea)
+    new = WbcState(ref, integ, arm_integ, d_hat, d_slow, v_air, alloc.ub, qdd_ach, acc_f, gst,
+                   jnp.asarray(True))
+    return new, {"u_b": alloc.ub, "tau_cmd": tau, "gov_dev": gov_dev,
+                 "alloc_short": alloc.short, "d_hat": d_hat, "att_des": att_des,
+                 "q_des": qr[0:3], "v_air": v_air}
