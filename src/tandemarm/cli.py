@@ -307,6 +307,23 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _controllers(text: str, cmd: str) -> tuple[str, ...]:
+    """``--controller``: registered names separated by commas, ``both`` (BC, AC) or ``all``."""
+    from tandemarm.sim.controllers import names
+
+    if text == "all":
+        return names()
+    if text == "both":
+        return ("bc", "ac")
+    out = tuple(dict.fromkeys(t.strip() for t in text.split(",") if t.strip()))
+    bad = [c for c in out if c not in names()]
+    if bad or not out:
+        raise SystemExit(f"tandemarm {cmd}: --controller {text!r}: unknown {bad or 'none'}; "
+                         f"allowed: {', '.join(names())} (comma-separated), both (bc,ac) or "
+                         "all")
+    return out
+
+
 def _cmd_scenario(args: argparse.Namespace) -> int:
     from tandemarm.params import load_params
     from tandemarm.sim.scenarios import SCENARIOS, run_scenarios
@@ -316,7 +333,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
     if bad:
         raise SystemExit(f"tandemarm scenario: unknown scenario(s) {bad}; allowed "
                          f"{', '.join(SCENARIOS)} or all")
-    controllers = ("bc", "ac") if args.controller == "both" else (args.controller,)
+    controllers = _controllers(args.controller, "scenario")
     params = load_params(args.config)
     out = Path(args.out)
     t0 = time.perf_counter()
@@ -359,6 +376,62 @@ def _jsonable(x):
     if isinstance(x, float) and not math.isfinite(x):
         return str(x)
     return x
+
+
+def _seeds(text: str) -> list[int]:
+    """``--seeds``: ``A:B`` (A..B−1), ``A-B`` (A..B) or a comma list."""
+    try:
+        if ":" in text:
+            a, b = (int(v) for v in text.split(":"))
+            out = list(range(a, b))
+        elif "-" in text.strip("-"):
+            a, b = (int(v) for v in text.split("-"))
+            out = list(range(a, b + 1))
+        else:
+            out = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise SystemExit(f"tandemarm targets: --seeds {text!r}: expected A:B, A-B or a comma "
+                         "list of non-negative integers") from None
+    if not out or min(out) < 0:
+        raise SystemExit(f"tandemarm targets: --seeds {text!r}: need at least one seed, all "
+                         "non-negative")
+    return out
+
+
+def _cmd_targets(args: argparse.Namespace) -> int:
+    from tandemarm.params import load_params
+    from tandemarm.sim.io import jsonable
+    from tandemarm.sim.targets import CORNERS, render_targets, run_targets
+
+    seeds = _seeds(args.seeds)
+    controllers = _controllers(args.controller, "targets")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = load_params(args.config)
+    t0 = time.perf_counter()
+    res = run_targets(seeds, controllers, params, corners=args.robustness,
+                      progress=lambda s: print(f"[{time.perf_counter() - t0:6.1f} s] {s}",
+                                               flush=True))
+    lines = [f"# Targets of the whole-body controller over seeds {args.seeds}", "",
+             f"`tandemarm targets --seeds {args.seeds} --controller {args.controller}"
+             + (" --robustness" if args.robustness else "") + "`; every scenario, sensor "
+             f"noise on; {res['seconds']:.0f} s on {os.cpu_count()} cores.", ""]
+    lines += render_targets(res["seeds"])
+    if args.robustness and res.get("corners"):
+        lines += ["", "## Model errors (seed 0, the nominal design on each perturbed vehicle)",
+                  "", "Every corner of " + ", ".join(f"{k} ±{100 * v:.0f} %"
+                                                    for k, v in CORNERS.items())
+                  + ": the worst corner of each target.", ""]
+        vals = {c: [r["values"][c] for r in res["corners"]] for c in
+                res["corners"][0]["values"]}
+        lines += render_targets(vals)
+    md = "\n".join(lines) + "\n"
+    (out / "targets.md").write_text(md)
+    (out / "targets.json").write_text(json.dumps(jsonable(
+        {k: v for k, v in res.items() if k != "metrics"}), indent=1))
+    print(md)
+    print(f"wrote {out / 'targets.md'} and {out / 'targets.json'}")
+    return 0
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -414,8 +487,10 @@ def _parser() -> argparse.ArgumentParser:
                                         "(scenarios 1, 2, 3.1-3.3)")
     p.add_argument("names", nargs="+", metavar="NAME",
                    help="scenario(s): 1, 2, 3.1, 3.2, 3.3 or all")
-    p.add_argument("--controller", choices=("bc", "ac", "both"), default="both",
-                   help="basic (H-inf + PD), adaptive (+ L1) or both (default)")
+    p.add_argument("--controller", default="all",
+                   help="controllers, comma-separated: bc (H-inf + PD), ac (+ L1), ac-rt (AC "
+                        "with the PD retuned for the L1 filter), wbc (tandemarm's whole-body "
+                        "controller); both = bc,ac; all (default)")
     p.add_argument("--gains", choices=("ours", "paper"), default="ours",
                    help="gains designed on our model (default) or the printed ones (eq. 28)")
     p.add_argument("--seed", type=int, default=0, help="seed of random motions, gusts, noise")
@@ -430,6 +505,18 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
     p.add_argument("--out", default="out/scenarios", help="output directory")
     p.set_defaults(fn=_cmd_scenario)
+    p = sub.add_parser("targets", help="the whole-body controller's targets over seeds (and "
+                                       "model errors), every scenario, sensor noise on")
+    p.add_argument("--seeds", default="0:20", help="seeds: A:B (A..B-1), A-B or a list "
+                                                   "(default 0:20)")
+    p.add_argument("--controller", default="all",
+                   help="controllers as for `tandemarm scenario` (default all)")
+    p.add_argument("--robustness", action="store_true",
+                   help="also fly the whole-body controller on every corner of mass, inertia "
+                        "±10 %% and k_t, k_duct ±20 %% (seed 0)")
+    p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
+    p.add_argument("--out", default="out/targets", help="output directory")
+    p.set_defaults(fn=_cmd_targets)
     return ap
 
 

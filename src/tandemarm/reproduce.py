@@ -12,7 +12,9 @@ Stages and what each writes under the output folder:
     ``controller_published.json``, ``controller_ours.json`` (+ margin plots; ``design-ours``
     also writes ``controller_ours.composite.json``, the composite design the scenarios fly);
 ``scenarios``
-    the simulation study of section 4 with BC and AC → ``scenarios/``.
+    the simulation study of section 4 and scenario 4 with every registered controller (BC,
+    AC, AC retuned, tandemarm's whole-body controller), seed 0, sensor noise on →
+    ``scenarios/`` (and ``controller_wbc.json``, the whole-body controller's design).
 
 The one dependency: ``scenarios`` flies the controller of ``design-ours``. With ``jobs = 1``
 the stages run one after another in this process. With ``jobs ≥ 2`` (the default on a
@@ -58,6 +60,7 @@ STAGES = ("trim", "audit", "design-published", "design-ours", "scenarios")
 #: worker compiles while ``design-ours`` runs), then the independent stages.
 _PARALLEL_ORDER = ("scenarios", "design-ours", "trim", "audit", "design-published")
 _DESIGN_FILE = "controller_ours.composite.json"
+_WBC_FILE = "controller_wbc.json"
 #: BLAS/OpenMP threads of the worker processes (unless set already): the design's matrices
 #: are tiny (≤ 40×40), and threaded BLAS on them, next to XLA's threads in the other worker,
 #: made the H∞ synthesis about 2× slower on the 2-core machine (64 s against 30 s for its 10
@@ -118,26 +121,35 @@ def _stage_design_ours(config: str | None, out: Path, design_queue=None) -> str:
 
 def _stage_scenarios(config: str | None, out: Path, design_queue=None) -> None:
     from tandemarm.cli import _write_scenarios
-    from tandemarm.control.composite import CompositeDesign
+    from tandemarm.control.composite import CompositeDesign, retune_for_l1
+    from tandemarm.control.wbc import design_wbc
     from tandemarm.params import load_params
+    from tandemarm.sim.controllers import names
     from tandemarm.sim.scenarios import SCENARIOS, compile_scenarios, run_scenarios
 
-    print("== closed-loop scenarios 1, 2, 3.1-3.3 (section 4), BC and AC ==", flush=True)
+    controllers = names()
+    print(f"== closed-loop scenarios {', '.join(SCENARIOS)} (section 4 and ours), "
+          f"{', '.join(controllers)}, seed 0, sensor noise on ==", flush=True)
     params = load_params(config)
     say = lambda s: print(f"  {s}", flush=True)  # noqa: E731
-    design = None
-    if design_queue is not None:  # a worker: compile now, fly the design when it comes
-        dt = compile_scenarios(SCENARIOS, params, controllers=("bc", "ac"), seed=0,
+    if design_queue is not None:  # a worker: compile now, fly the designs when they come
+        dt = compile_scenarios(SCENARIOS, params, controllers=controllers, seed=0, noise=True,
                                progress=say)
-        say(f"compiled in {dt:.1f} s; waiting for the controller (stage design-ours)")
+        say(f"compiled in {dt:.1f} s; designing the whole-body controller")
+        wbc = design_wbc(params, progress=say)
+        say("waiting for the paper's controller (stage design-ours)")
         path = design_queue.get()
         if path is None:
             raise RuntimeError("stage design-ours failed: no controller to fly")
-        design = CompositeDesign.from_json(Path(path).read_text())
+        composite = CompositeDesign.from_json(Path(path).read_text())
     else:
-        design = CompositeDesign.from_json((out / _DESIGN_FILE).read_text())
-    results = run_scenarios(SCENARIOS, params, controllers=("bc", "ac"), gains="ours",
-                            seed=0, design=design, progress=say)
+        wbc = design_wbc(params, progress=say)
+        composite = CompositeDesign.from_json((out / _DESIGN_FILE).read_text())
+    (out / _WBC_FILE).write_text(wbc.to_json())
+    designs = {"bc": composite, "ac": composite, "ac-rt": retune_for_l1(composite, progress=say),
+               "wbc": wbc}
+    results = run_scenarios(SCENARIOS, params, controllers=controllers, gains="ours",
+                            seed=0, noise=True, designs=designs, progress=say)
     _write_scenarios(results, out / "scenarios")
 
 

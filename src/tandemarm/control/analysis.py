@@ -30,6 +30,7 @@ dB (infinite for α ≥ 2) and the disk-based phase margin is ``±2 arctan(α/2)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import control
@@ -412,7 +413,7 @@ def _default_grid(A: np.ndarray, n_grid: int) -> np.ndarray:
 
 
 def loop_margins(L, *, names=None, omega=None, n_grid: int = 4000,
-                 n_disk_grid: int = 300) -> LoopMargins:
+                 n_disk_grid: int = 300, multiloop: bool = True) -> LoopMargins:
     """Gain, phase and disk margins of a square loop ``L`` in negative feedback.
 
     For the inner loop of eq. (24) broken at the plant input, ``L = (K_b + K_f C)(sI − A)⁻¹B``.
@@ -433,6 +434,9 @@ def loop_margins(L, *, names=None, omega=None, n_grid: int = 4000,
         Number of points of the default grid.
     n_disk_grid : int
         Number of log-spaced points for the multiloop disk margin (then refined locally).
+    multiloop : bool
+        Compute the simultaneous disk margin (NaN when False: SLICOT's μ bound can take
+        minutes on a large loop at some frequencies).
 
     Returns
     -------
@@ -526,7 +530,9 @@ def loop_margins(L, *, names=None, omega=None, n_grid: int = 4000,
             disk_alpha=float(alpha), disk_gm_db=dgm, disk_pm_deg=dpm, disk_omega=float(wpk),
         ))
 
-    if stable:
+    if stable and not multiloop:
+        dm = dgm = dpm = math.nan
+    elif stable:
         # μ upper bound (ab13md, ~2 ms per frequency) on a coarse log grid, then on a fine
         # grid around the worst coarse frequency
         Ls = control.ss(A, B, C, D)

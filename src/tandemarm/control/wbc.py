@@ -25,7 +25,8 @@ field (docs/wbc.md has the derivations and the measured results):
 6. **Thrust vector**: the required force minus the vanes' side force of the feedforward
    roll moment (the known part; the attitude feedback's share is left out, since feeding it
    back closes a loop of gain ≈ 1.8 through the non-minimum-phase vane force) gives the
-   thrust direction, hence the desired roll and pitch (tilt ≤ ``tilt_max``).
+   thrust direction, hence the desired roll and pitch (bounded by ``roll_max``,
+   ``pitch_max``).
 7. **Attitude PD** on the Euler angles (with the desired angles' rate as feedforward) →
    ω̇_des.
 8. **Stall-aware allocation** (:mod:`tandemarm.control.allocation`): rotors by the exact
@@ -98,11 +99,14 @@ class WbcGains:
     tau_dob: float = 0.05  # s, disturbance observer's low-pass
     tau_tilt: float = 0.15  # s, second low-pass of the observer's estimate for the tilt
     tau_base_accel: float = 0.02  # s, low-pass of the measured base acceleration (arm torques)
-    tilt_max_deg: float = 25.0
+    roll_max_deg: float = 15.0  # roll command bound (the vanes' authority, docs/wbc.md)
+    pitch_max_deg: float = 25.0  # pitch command bound
     integral_max: float = 2.0  # m/s² (position) and rad/s² (heading): |K_i ∫e| bound
-    arm_omega: float = 25.0
+    arm_omega: float = 15.0
     arm_zeta: float = 1.0
-    arm_integral_ratio: float = 3.0
+    arm_integral_ratio: float = 5.0
+    joint_dob: bool = True  # cancel the joints' disturbance torque (contacts)
+    tau_joint_dob: float = 0.1  # s, its low-pass
     ik_damping: float = 0.03  # m, damped least squares near the stretched-arm singularity
     ik_reach: float = 0.6  # rad, largest correction of the planned joint path (norm)
     arm_speed_share: float = 0.7  # joint-rate reference ≤ this × the servos' no-load speed
@@ -301,7 +305,10 @@ class WbcParams(NamedTuple):
     a_dob: Array  # filter coefficients Ts/(τ + Ts)
     a_tilt: Array
     a_acc: Array
-    tilt_max: Array
+    a_jdob: Array
+    joint_dob: Array  # 1: the joint disturbance observer is on
+    roll_max: Array
+    pitch_max: Array
     integral_max: Array
     ik_damping: Array
     ik_reach: Array
@@ -341,7 +348,9 @@ def wbc_params(design: WbcDesign) -> WbcParams:
         kd=f(kd), ki=f(ki), att_k_angle=f(k_angle), att_k_rate=f(k_rate),
         att_brake=f(g.att_brake), pitch_accel=f(g.pitch_accel), arm_kp=arm_kp, arm_kd=arm_kd,
         arm_ki=arm_ki, a_dob=coef(g.tau_dob), a_tilt=coef(g.tau_tilt),
-        a_acc=coef(g.tau_base_accel), tilt_max=f(math.radians(g.tilt_max_deg)),
+        a_acc=coef(g.tau_base_accel), a_jdob=coef(g.tau_joint_dob),
+        joint_dob=f(1.0 if g.joint_dob else 0.0), roll_max=f(math.radians(g.roll_max_deg)),
+        pitch_max=f(math.radians(g.pitch_max_deg)),
         integral_max=f(g.integral_max), ik_damping=f(g.ik_damping), ik_reach=f(g.ik_reach),
         qd_max=f(g.arm_speed_share * float(model.joint.speed_max)),
         qdd_max=f(g.arm_accel_max), lateral_drag=f(design.lateral_drag),
@@ -362,6 +371,8 @@ class WbcState(NamedTuple):
     u_prev: Array  # (4,) last command
     qdd_prev: Array  # (3,) last commanded joint acceleration
     acc_f: Array  # (6,) filtered measured base acceleration
+    qd_prev: Array  # (3,) last measured joint rates
+    tau_ext: Array  # (3,) joint disturbance torque estimate [N m]
     gov: gov.GovState
     started: Array
 
@@ -370,7 +381,7 @@ def wbc_init(wp: WbcParams) -> WbcState:
     """Zero integrals and observer; the first sample initialises the reference models."""
     z3, z4, z6 = jnp.zeros(3), jnp.zeros(4), jnp.zeros(6)
     return WbcState(jnp.zeros((4, 3)), z4, z3, z6, z6, jnp.asarray(0.0), wp.wm.ub0, z3, z6,
-                    gov.governor_init(), jnp.asarray(False))
+                    z3, z3, gov.governor_init(), jnp.asarray(False))
 
 
 def _wrap(a):
@@ -450,7 +461,9 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     -------
     state, outputs : ``u_b`` (4,), ``tau_cmd`` (3,) [N m], ``gov_dev`` () [rad], ``alloc_short``
     (4,) [N, N m], ``d_hat`` (6,), ``att_des`` (3,) [rad], ``q_des`` (3,) [rad], ``v_air`` ()
-    [m/s] (the lateral airspeed estimate).
+    [m/s] (the lateral airspeed estimate), ``roll_budget`` (4,) [N m]: the roll moment asked
+    of the vanes, the least and the most they can give (the stall-aware window) and the
+    feedforward share of the request.
     """
     m = wp.model
     ts = wp.ts
@@ -513,27 +526,35 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     vdot_des = R.T @ a_des - jnp.cross(w, v_b)
     W1 = mb.rnea(m, q, nu, jnp.concatenate([vdot_des, jnp.zeros(3), qdd_cmd]), g_b,
                  payload)
+    # the moments are those of the acceleration the vehicle will have: in the body's x and
+    # y it cannot follow v̇_des at once (it must tilt first), so the measured one stands in
+    # there (the arm hanging below would otherwise be "accelerated" sideways by a roll
+    # moment the vehicle never needs, and the vanes spent on it)
+    vdot_exp = jnp.stack([acc_f[0], acc_f[1], vdot_des[2]])
+    W1e = mb.rnea(m, q, nu, jnp.concatenate([vdot_exp, jnp.zeros(3), qdd_cmd]), g_b,
+                  payload)
     # the thrust vector takes the observer's estimate through a second, slower low-pass
     # (τ_tilt): the tilt cannot follow faster, and the estimate's noise would reach the
     # attitude command unfiltered
     d_slow = jnp.where(started, state.d_slow + wp.a_tilt * (d_hat - state.d_slow), 0.0)
     F_req_b = W1[0:3] - d_slow[0:3]
-    M_ff = W1[3:6] - d_slow[3:6]
+    M_ff = W1e[3:6] - d_slow[3:6]
     # the vanes' side force of the feedforward roll moment (known), not of the feedback
     F_vane_ff = jnp.array([0.0, -M_ff[0] / m.vane.z, 0.0])
     F_th_e = R @ (F_req_b - F_vane_ff)  # what the thrust must give, earth frame
     # ---- thrust direction → desired roll, pitch (tilt limited), heading from the model
     zb = -F_th_e / jnp.maximum(jnp.linalg.norm(F_th_e), 1e-6)  # desired z_b (down), earth
-    tilt = jnp.arccos(jnp.clip(zb[2], -1.0, 1.0))
-    hor = jnp.maximum(jnp.linalg.norm(zb[0:2]), 1e-9)
-    tilt_sat = tilt > wp.tilt_max
-    zb = jnp.where(tilt_sat, jnp.concatenate([zb[0:2] * jnp.sin(wp.tilt_max) / hor,
-                                              jnp.cos(wp.tilt_max)[None]]), zb)
     psi_d = r[3]
     c, s_ = jnp.cos(psi_d), jnp.sin(psi_d)
     zh = jnp.stack([c * zb[0] + s_ * zb[1], -s_ * zb[0] + c * zb[1], zb[2]])  # heading frame
     phi_d = jnp.arcsin(jnp.clip(-zh[1], -1.0, 1.0))
     theta_d = jnp.arctan2(zh[0], zh[2])
+    # roll and pitch limited separately: roll is the weak axis (in gusts a larger roll
+    # command than the vanes can follow drives a roll limit cycle, docs/wbc.md)
+    roll_sat = jnp.abs(phi_d) > wp.roll_max
+    pitch_sat = jnp.abs(theta_d) > wp.pitch_max
+    phi_d = jnp.clip(phi_d, -wp.roll_max, wp.roll_max)
+    theta_d = jnp.clip(theta_d, -wp.pitch_max, wp.pitch_max)
     att_des = jnp.stack([phi_d, theta_d, psi_d])
     # feedforward of the desired attitude's rate from the reference models' jerk (noise-free;
     # differencing att_des would differentiate the estimates' noise): a_y = g tan φ,
@@ -547,8 +568,9 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     Mm = mb.mass_matrix(m, q, payload)
     win = al.vane_window(m, wp.wm, W1[2] - d_hat[2], v_exit)
     i_xx = Mm[3, 3]
-    a_lo = jnp.minimum((win.m_lo - M_ff[0]) / i_xx, -0.2)  # roll accel range left [rad/s²]
-    a_hi = jnp.maximum((win.m_hi - M_ff[0]) / i_xx, 0.2)
+    M_base = W1e[3:6] - d_hat[3:6]  # what the moments must be for ω̇ = 0
+    a_lo = jnp.minimum((win.m_lo - M_base[0]) / i_xx, -0.2)  # roll accel range left [rad/s²]
+    a_hi = jnp.maximum((win.m_hi - M_base[0]) / i_xx, 0.2)
     e_att = _wrap(att_des - att)
     att_dot = Wm @ w
     brake = jnp.stack([jnp.where(e_att[0] > 0, -a_lo, a_hi), wp.pitch_accel])
@@ -559,31 +581,39 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     wdot_des = jnp.linalg.solve(Wm, phidd)
     wdot_des = wdot_des.at[0].set(jnp.clip(wdot_des[0], a_lo, a_hi))
     # ---- whole-body inverse dynamics with ω̇_des: the moments and the thrust
-    W2 = mb.rnea(m, q, nu, jnp.concatenate([vdot_des, wdot_des, qdd_cmd]), g_b, payload)
-    M_req = W2[3:6] - d_hat[3:6]
-    Fz_req = (W2[0:3] - d_hat[0:3] - F_vane_ff)[2]  # along the current body z
+    # (RNEA is linear in the accelerations: add ω̇_des's columns of the mass matrix)
+    M_req = M_base + Mm[3:6, 3:6] @ wdot_des
+    Fz_req = W1[2] + Mm[2, 3:6] @ wdot_des - d_hat[2]  # along the current body z
     alloc = al.allocate(m, wp.wm, Fz_req, M_req, v_exit)
     # ---- joint torques: whole-body RNEA with the measured base acceleration
-    tau_u = mb.rnea(m, q_m, nu, jnp.concatenate([acc_f, qdd_cmd]), g_b, payload)[6:9]
+    # joint disturbance observer: the torque the measured joint acceleration (difference of
+    # the encoder rates) needs beyond the last command's — contact forces, the servos' own
+    # errors — low-passed and cancelled (docs/wbc.md)
+    Mm_qq = Mm[6:9, 6:9]
+    qdd_meas = (qd - state.qd_prev) / ts
+    tj_raw = Mm_qq @ (qdd_meas - state.qdd_prev)
+    tau_ext = jnp.where(started, state.tau_ext + wp.a_jdob * (tj_raw - state.tau_ext), 0.0)
+    tau_u = (mb.rnea(m, q_m, nu, jnp.concatenate([acc_f, qdd_cmd]), g_b, payload)[6:9]
+             - wp.joint_dob * tau_ext)
     tmax = m.joint.torque_max
     tau = jnp.clip(tau_u, -tmax, tmax)
     # what the servos will deliver (their torque–speed line) and the joint acceleration that
     # gives, for the observer next sample: q̈ = q̈_cmd + M_qq⁻¹ (τ_line − τ_u)
     lo_l, hi_l = joint_torque_limits(m, qd)
-    M_qq = Mm[6:9, 6:9]
-    qdd_ach = qdd_cmd + jnp.linalg.solve(M_qq, jnp.clip(tau, lo_l, hi_l) - tau_u)
+    qdd_ach = qdd_cmd + jnp.linalg.solve(Mm_qq, jnp.clip(tau, lo_l, hi_l) - tau_u)
     # ---- integrators with conditional integration (anti-windup)
     tol = jnp.array([0.05, 0.01, 0.01, 0.01])
     short = jnp.abs(alloc.short) > tol  # Fz, Mx, My, Mz
-    frozen = jnp.stack([short[0] | short[2] | tilt_sat, short[0] | short[1] | tilt_sat,
+    frozen = jnp.stack([short[0] | short[2] | pitch_sat, short[0] | short[1] | roll_sat,
                         short[0], short[3]])
     grow = jnp.sign(e) == jnp.sign(state.integ)
     integ = state.integ + jnp.where(frozen & grow, 0.0, ts * e)
     integ = jnp.clip(integ, -wp.integral_max / wp.ki, wp.integral_max / wp.ki)
     arm_wind = (jnp.abs(tau_u) > tmax) & (ea * tau_u > 0)
     arm_integ = state.arm_integ + jnp.where(arm_wind, 0.0, ts * ea)
-    new = WbcState(ref, integ, arm_integ, d_hat, d_slow, v_air, alloc.ub, qdd_ach, acc_f, gst,
-                   jnp.asarray(True))
+    new = WbcState(ref, integ, arm_integ, d_hat, d_slow, v_air, alloc.ub, qdd_ach, acc_f, qd,
+                   tau_ext, gst, jnp.asarray(True))
     return new, {"u_b": alloc.ub, "tau_cmd": tau, "gov_dev": gov_dev,
                  "alloc_short": alloc.short, "d_hat": d_hat, "att_des": att_des,
-                 "q_des": qr[0:3], "v_air": v_air}
+                 "q_des": qr[0:3], "v_air": v_air,
+                 "roll_budget": jnp.stack([M_req[0], win.m_lo, win.m_hi, M_base[0]])}

@@ -91,6 +91,7 @@ __all__ = [
     "OPTIONAL_PLANT_INPUTS",
     "PLANT_INPUTS",
     "SCENARIO_EXOGENOUS",
+    "SCENARIO_OPTIONAL",
     "U_REF_MAX",
     "Block",
     "Loop",
@@ -196,10 +197,14 @@ class Loop:
         Plant RK4 steps per sample (plant step ``ts / n_sub``), default :data:`N_SUB`.
     joint_mode : {"torque", "prescribed"}
         How the plant takes ``tau`` (torques [N m] or joint accelerations [rad/s²]).
+    optional : mapping name → per-sample shape, optional
+        Exogenous signals that :meth:`run` fills with zeros of that shape where the caller
+        gives none (e.g. the gripper target for a loop whose controller ignores it).
     """
 
     def __init__(self, blocks: Sequence[Block], exogenous: Sequence[str], *, ts: float,
-                 n_sub: int | None = None, joint_mode: str = "torque"):
+                 n_sub: int | None = None, joint_mode: str = "torque",
+                 optional: Mapping[str, tuple[int, ...]] | None = None):
         if not (isinstance(ts, int | float) and 0 < ts <= 0.1):
             raise WiringError(f"ts = {ts!r} s: allowed (0, 0.1]")
         if n_sub is None:
@@ -208,6 +213,10 @@ class Loop:
             raise WiringError(f"n_sub = {n_sub!r}: allowed integers 1..100")
         self.blocks = tuple(blocks)
         self.exogenous = tuple(exogenous)
+        self.optional = dict(optional or {})
+        if set(self.optional) - set(self.exogenous):
+            raise WiringError(f"optional signals {sorted(set(self.optional) - set(exogenous))} "
+                              "are not exogenous")
         self.ts = float(ts)
         self.n_sub = n_sub
         self.joint_mode = joint_mode
@@ -305,6 +314,10 @@ class Loop:
                              solver="blocks" if one_function else "gauss-jordan")
 
     def _inputs(self, x0, exo: Mapping[str, Any], batched: bool):
+        absent = [k for k in self.optional if k not in exo]
+        if absent and exo:
+            lead = np.shape(next(iter(exo.values())))[:2 if batched else 1]
+            exo = {**exo, **{k: np.zeros((*lead, *self.optional[k])) for k in absent}}
         missing = sorted(set(self.exogenous) - set(exo))
         extra = sorted(set(exo) - set(self.exogenous))
         if missing or extra:
@@ -354,7 +367,7 @@ class Loop:
         """
         exo_j, x0, n = self._inputs(x0, exo, batched)
         xs, sigs, oks = self._run(params, bparams, x0, exo_j, batched=batched)
-        signals = {k: np.asarray(v, dtype=float) for k, v in exo.items()}
+        signals = {k: np.asarray(v, dtype=float) for k, v in exo_j.items()}
         signals.update({k: np.asarray(v) for k, v in sigs.items()})
         res = LoopResult(t=np.arange(n) * self.ts, x=np.asarray(xs), signals=signals,
                          ok=np.asarray(oks))
@@ -637,6 +650,8 @@ SCENARIO_EXOGENOUS = ("p_ref", "q_ref", "ee_ref", "ee_mode", "payload", "payload
 #: The composite loop's (the paper's controllers ignore ``ee_ref``, ``ee_mode`` and
 #: ``imu_noise``).
 COMPOSITE_EXOGENOUS = SCENARIO_EXOGENOUS
+#: Exogenous signals a scenario loop fills with zeros when none are given (per-sample shape).
+SCENARIO_OPTIONAL = {"ee_ref": (9,), "ee_mode": (), "f_ee": (3,), "imu_noise": (3,)}
 
 
 @functools.lru_cache(maxsize=16)
@@ -647,7 +662,7 @@ def composite_loop(ts: float = 0.01, delay: int = 0, n_sub: int | None = None) -
     """
     blocks = [sensor_block(delay), outer_block(), l1_block(), inner_block(), arm_block(),
               actuator_block()]
-    return Loop(blocks, COMPOSITE_EXOGENOUS, ts=ts, n_sub=n_sub)
+    return Loop(blocks, COMPOSITE_EXOGENOUS, ts=ts, n_sub=n_sub, optional=SCENARIO_OPTIONAL)
 
 
 #: Bound on the inner loop's references [u, v, w in m/s, r in rad/s] (``l1`` block). The

@@ -54,8 +54,22 @@ POSITION_BOUND_M = 100.0
 #: … or rolled or pitched beyond this [rad] (flipped), or its state stopped being finite.
 TILT_BOUND_RAD = math.pi / 2
 
-_COLOR = {"bc": "tab:blue", "ac": "tab:red"}
-_NAME = {"bc": "BC", "ac": "AC"}
+
+
+def _color(ctrl: str, default: str = "0.4") -> str:
+    """Trace colour of a registered controller (:mod:`tandemarm.sim.controllers`)."""
+    from tandemarm.sim.controllers import CONTROLLERS
+
+    c = CONTROLLERS.get(ctrl)
+    return c.color if c is not None else default
+
+
+def _name(ctrl: str) -> str:
+    """Short label of a registered controller, the name itself otherwise."""
+    from tandemarm.sim.controllers import CONTROLLERS
+
+    c = CONTROLLERS.get(ctrl)
+    return c.label if c is not None else ctrl
 _DPI = 120
 _PAPER_FIG = {"3.1": 20, "3.2": 21, "3.3": 22}
 _AXES = (("x", 0, "x (m)", 1.0), ("y", 1, "y (m)", 1.0), ("z", 2, "z (m, down +)", 1.0),
@@ -130,7 +144,7 @@ def _trusted(tr: Mapping[str, np.ndarray], y: Any) -> np.ndarray:
 
 
 def _label(ctrl: str, tr: Mapping[str, np.ndarray], extra: str = "") -> str:
-    s = _NAME.get(ctrl, ctrl) + extra
+    s = _name(ctrl) + extra
     td = divergence_time(tr)
     return s + (f" (diverged at t = {td:.2f} s)" if td is not None else "")
 
@@ -198,7 +212,7 @@ def _set_ylim(ax, refs: Sequence[Any], data: Sequence[Any], floor: float,
 def _mark_divergence(ax, ctrl: str, tr: Mapping[str, np.ndarray]) -> None:
     td = divergence_time(tr)
     if td is not None:
-        ax.axvline(td, color=_COLOR.get(ctrl, "0.3"), ls=":", lw=1.0)
+        ax.axvline(td, color=_color(ctrl, "0.3"), ls=":", lw=1.0)
 
 
 def _new_figure(w: float, h: float):
@@ -278,7 +292,7 @@ def _pose_panels(result, axes, label_of) -> None:
             t5 = _metric(result, label, c, "step", "response_time_5pct_s")
             extra = (f", t₅% = {t5:.2f} s" if isinstance(t5, (int, float)) and math.isfinite(t5)
                      else "")
-            ax.plot(tr["t"], _clip(y, lim), color=_COLOR.get(c), lw=1.2,
+            ax.plot(tr["t"], _clip(y, lim), color=_color(c), lw=1.2,
                     label=_label(c, tr, extra))
             _mark_divergence(ax, c, tr)
         ax.set_ylabel(ylabel)
@@ -387,7 +401,7 @@ def plot_joints(result, path: str | os.PathLike[str], *, dpi: int = _DPI) -> Pat
                         trusted=[_trusted(tr, y) for (_, tr), y in zip(trs, data, strict=True)])
         ax.plot(t, ref, "k--", lw=1.0, label="reference", zorder=3)
         for (c, tr), y in zip(trs, data, strict=True):
-            ax.plot(tr["t"], _clip(y, lim), color=_COLOR.get(c), lw=1.0, alpha=0.85,
+            ax.plot(tr["t"], _clip(y, lim), color=_color(c), lw=1.0, alpha=0.85,
                     label=_label(c, tr))
             _mark_divergence(ax, c, tr)
         _legend(ax)
@@ -464,7 +478,8 @@ def plot_disturbance(result, path: str | os.PathLike[str], *, controller: str = 
 
 
 @_quiet
-def plot_end_effector(result, path: str | os.PathLike[str], *, dpi: int = _DPI) -> Path:
+def plot_end_effector(result, path: str | os.PathLike[str], *, run: str | None = None,
+                      dpi: int = _DPI) -> Path:
     """Figs 20–22: gripper x, y, z [m] in the earth frame against the reference (dashed),
     BC and AC; its path in the Y–Z plane; the 3-D error norm ‖ee − ee_ref‖ [m] with the
     paper's claimed error (dotted) where it gives one.
@@ -472,9 +487,11 @@ def plot_end_effector(result, path: str | os.PathLike[str], *, dpi: int = _DPI) 
     Parameters
     ----------
     result : ScenarioResult
-        A scenario with ``ee`` and ``ee_ref`` records (3.1–3.3).
+        A scenario with ``ee`` and ``ee_ref`` records (3.1–3.3, 4).
     path : path
         PNG file to write.
+    run : str, optional
+        Which run (default the first).
     dpi : int
         Resolution [dots per inch].
 
@@ -482,13 +499,14 @@ def plot_end_effector(result, path: str | os.PathLike[str], *, dpi: int = _DPI) 
     -------
     Path
     """
+    run = _run_label(result) if run is None else run
     fig = _new_figure(13.0, 8.5)
     gs = fig.add_gridspec(3, 2, width_ratios=(1.6, 1.0))
     ax_t = [fig.add_subplot(gs[0, 0])]
     ax_t += [fig.add_subplot(gs[k, 0], sharex=ax_t[0]) for k in (1, 2)]
     ax_p = fig.add_subplot(gs[0:2, 1])
     ax_n = fig.add_subplot(gs[2, 1])
-    trs = [(c, tr) for c, tr in _trajs(result, _run_label(result)) if "ee" in tr]
+    trs = [(c, tr) for c, tr in _trajs(result, run) if "ee" in tr]
     ref_tr = next((tr for _, tr in trs if "ee_ref" in tr), None)
     ref = None if ref_tr is None else np.asarray(ref_tr["ee_ref"], dtype=float)
     for k, ax in enumerate(ax_t):
@@ -503,7 +521,7 @@ def plot_end_effector(result, path: str | os.PathLike[str], *, dpi: int = _DPI) 
         if ref is not None:
             ax.plot(ref_tr["t"], ref[:, k], "k--", lw=1.0, label="reference", zorder=3)
         for (c, tr), y in zip(trs, data, strict=True):
-            ax.plot(tr["t"], _clip(y, lim), color=_COLOR.get(c), lw=1.1, label=_label(c, tr))
+            ax.plot(tr["t"], _clip(y, lim), color=_color(c), lw=1.1, label=_label(c, tr))
             _mark_divergence(ax, c, tr)
         if k == 0:
             _legend(ax)
@@ -521,7 +539,7 @@ def plot_end_effector(result, path: str | os.PathLike[str], *, dpi: int = _DPI) 
         if ref is not None:
             ax_p.plot(ref[:, 1], ref[:, 2], "k--", lw=1.0, label="reference", zorder=3)
         for (c, tr), y, z in zip(trs, ys, zs, strict=True):
-            ax_p.plot(_clip(y, ly), _clip(z, lz), color=_COLOR.get(c), lw=1.0,
+            ax_p.plot(_clip(y, ly), _clip(z, lz), color=_color(c), lw=1.0,
                       label=_label(c, tr))
         ax_p.set_xlim(*ly)
         ax_p.set_ylim(lz[1], lz[0])
@@ -541,12 +559,16 @@ def plot_end_effector(result, path: str | os.PathLike[str], *, dpi: int = _DPI) 
                  for _, tr in trs]
         claim = result.metrics.get("paper_ee_error_m")
         claim = claim if isinstance(claim, (int, float)) else None
-        lim = _set_ylim(ax_n, [[0.0, claim or 0.0]], norms, floor=0.01,
-                        trusted=[_trusted(tr, e) for (_, tr), e in zip(trs, norms, strict=True)])
-        ax_n.set_ylim(0.0, lim[1])
+        # logarithmic: millimetres and metres side by side
+        top = max([float(np.nanmax(_trusted(tr, e))) for (_, tr), e in zip(trs, norms,
+                                                                             strict=True)]
+                  + [claim or 0.0, 1e-3])
+        lim = (1e-4, min(10.0 ** math.ceil(math.log10(top * 1.05)), 1e2))
+        ax_n.set_yscale("log")
+        ax_n.set_ylim(*lim)
         for (c, tr), e in zip(trs, norms, strict=True):
-            ax_n.plot(tr["t"], _clip(e, lim), color=_COLOR.get(c), lw=1.0,
-                      label=_NAME.get(c, c))
+            ax_n.plot(tr["t"], np.clip(e, lim[0], lim[1] * 1.5), color=_color(c), lw=1.0,
+                      label=_name(c))
             _mark_divergence(ax_n, c, tr)
         if claim:
             ax_n.axhline(claim, color="0.3", ls=":", lw=1.0, label=f"paper: {claim:g} m")
@@ -558,7 +580,8 @@ def plot_end_effector(result, path: str | os.PathLike[str], *, dpi: int = _DPI) 
     ax_n.grid(alpha=0.3)
     fig_no = _PAPER_FIG.get(result.scenario.name)
     cf = f" (cf. paper Fig. {fig_no})" if fig_no else ""
-    fig.suptitle(_title(result, result.scenario.title + cf))
+    which = f", run '{run}'" if len(result.scenario.runs) > 1 else ""
+    fig.suptitle(_title(result, result.scenario.title + which + cf))
     return _save(fig, path, dpi)
 
 
@@ -653,6 +676,10 @@ def _plan(results: Mapping[str, Any]) -> list[tuple[str, str, str, dict[str, Any
         elif name in _PAPER_FIG:
             plan.append((name, f"fig{_PAPER_FIG[name]}_scenario_{name}_end_effector.png",
                          "end_effector", {}))
+        elif any(r.ee_ref is not None for r in res.scenario.runs):  # ours (scenario 4)
+            for r in res.scenario.runs:
+                plan.append((name, f"scenario_{_slug(name)}_{_slug(r.label)}_end_effector.png",
+                             "end_effector", {"run": r.label}))
         runs = [r.label for r in res.scenario.runs]
         for lb in runs:
             suffix = f"_{_slug(lb)}" if len(runs) > 1 else ""

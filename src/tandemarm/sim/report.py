@@ -34,7 +34,21 @@ __all__ = ["PAPER_LATERAL_REDUCTION", "fmt", "render_markdown", "run_status"]
 #: than this fraction.
 PAPER_LATERAL_REDUCTION = 0.40
 
-_NAME = {"bc": "BC", "ac": "AC"}
+
+
+class _Names:
+    """Controller name → its short label (the registry's, :mod:`tandemarm.sim.controllers`)."""
+
+    def __getitem__(self, c: str) -> str:
+        from tandemarm.sim.controllers import CONTROLLERS
+
+        return CONTROLLERS[c].label if c in CONTROLLERS else c
+
+    def get(self, c: str, default: str | None = None) -> str:
+        return self[c]
+
+
+_NAME = _Names()
 _AXIS_TEXT = {"x": "x (longitudinal)", "y": "y (lateral)", "z": "z (altitude)",
               "psi": "ψ (yaw)"}
 _T3_COLS = (("x", "x (m)"), ("y", "y (m)"), ("z", "z (m)"), ("psi_deg", "ψ (deg)"))
@@ -150,7 +164,7 @@ def _section_table3(ctx: _Ctx) -> list[str]:
     # simulated rows: "ours" with our gains; with the printed gains say so (both simulated)
     tag = "ours" if getattr(res, "gains", "ours") == "ours" else "simulated, printed gains"
     rows = []
-    for c in ("bc", "ac"):
+    for c in res.controllers:
         if ours.get(c):
             rows.append([f"{_NAME[c]} ({tag}){_flag(ctx.div.get((label, c)))}"]
                         + [fmt(ours[c].get(k)) for k, _ in _T3_COLS])
@@ -199,7 +213,7 @@ def _section_steps(ctx: _Ctx) -> list[str]:
 
     res = ctx.res
     paper = _get(ctx.metrics, "paper_response_s") or PAPER_CLAIMS["scenario1_response_s"]
-    ctrls = [c for c in ("bc", "ac") if c in res.controllers]
+    ctrls = list(res.controllers)
     out = ["## Scenario 1 — step responses (Fig. 16)", "",
            "t₅%: time after the step of the last entry into ±5 % of the step; overshoot in % "
            "of the step; steady-state error: mean over the last 2 s, in the axis' unit.", ""]
@@ -244,7 +258,7 @@ def _section_ee(ctx: _Ctx) -> list[str]:
     header = ["controller", "RMS x", "RMS y", "RMS z", "max \\|x\\|", "max \\|y\\|",
               "max \\|z\\|", "max ‖e‖", "RMS ‖e‖"]
     rows = []
-    for c in ("bc", "ac"):
+    for c in res.controllers:
         e = ctx.run(label, c, "ee_error")
         if not e:
             continue
@@ -282,6 +296,31 @@ def _section_ee(ctx: _Ctx) -> list[str]:
     return out
 
 
+def _section_push(ctx: _Ctx) -> list[str]:
+    res = ctx.res
+    info = res.scenario.info
+    first = ctx.run(ctx.first_label(), res.controllers[0], "push")
+    band_mm = 1000 * (_num(_get(first, "band_m")) or 0.005)
+    out = [f"## Scenario {res.scenario.name} — {res.scenario.title} (ours)", "",
+           f"A {fmt(info.get('force_N'), 1)} N force on the gripper from t = "
+           f"{fmt(info.get('push_on_s'), 1)} s to {fmt(info.get('push_off_s'), 1)} s; "
+           "displacement: largest ‖ee − ee_ref‖ while pushed (after the release); recovery: "
+           f"time from the onset (the release) to the last exit from ±{band_mm:.0f} mm.", ""]
+    rows = []
+    for r in res.scenario.runs:
+        for c in res.controllers:
+            pm = ctx.run(r.label, c, "push")
+            if not pm:
+                continue
+            rows.append([r.label, _NAME[c] + _flag(ctx.div.get((r.label, c))),
+                         fmt(pm.get("max_displacement_m")), fmt(pm.get("recovery_s"), 2),
+                         fmt(pm.get("max_displacement_release_m")),
+                         fmt(pm.get("recovery_release_s"), 2)])
+    out += _table(["run", "controller", "displacement (m)", "recovery (s)",
+                   "after release (m)", "recovery after release (s)"], rows)
+    return [*out, ""]
+
+
 def _limits_rows(ctx: _Ctx) -> list[list[str]]:
     rows = []
     for (label, c) in ctx.res.traj:
@@ -300,10 +339,14 @@ def _limits_rows(ctx: _Ctx) -> list[list[str]]:
         speed = (f"{fmt(lim.get('joint_speed_max_rad_s'), 2)} / "
                  f"{fmt(lim.get('joint_speed_limit_rad_s'), 2)}")
         rpm = f"{fmt(lim.get('rotor_speed_min_rpm'), 0)}–{fmt(lim.get('rotor_speed_max_rpm'), 0)}"
+        gov = _num(lim.get("governor_reshaped_fraction"))
+        gov_txt = "—" if gov is None else ("no" if gov == 0 else (
+            f"{100 * gov:.1f} % (RMS {fmt(lim.get('governor_rms_change_deg'), 2)}°)"))
         rows.append([ctx.res.scenario.name, label, _NAME.get(c, c),
                      "ok" if td is None else f"**DIVERGED at t = {td:.2f} s**",
                      sat("omega"), sat("delta"), sat("tau"), sat("speed"), speed, rpm,
-                     fmt(lim.get("vane_max_deg"), 1), fmt(lim.get("attitude_max_deg"), 1)])
+                     fmt(lim.get("vane_max_deg"), 1), fmt(lim.get("attitude_max_deg"), 1),
+                     gov_txt])
     return rows
 
 
@@ -359,6 +402,18 @@ def render_markdown(results: Mapping[str, Any],
     for name in ("3.1", "3.2", "3.3"):
         if name in ctxs:
             out += _section_ee(ctxs[name])
+    if "4" in ctxs:
+        out += _section_push(ctxs["4"])
+    if any("wbc" in ctx.res.controllers for ctx in ctxs.values()):
+        from tandemarm.sim.targets import render_targets, target_values
+
+        vals = {c: target_values({n: ctx.metrics for n, ctx in ctxs.items()}, c)
+                for c in next(iter(ctxs.values())).res.controllers}
+        out += ["## Targets of the whole-body controller (issue 13), this run", "",
+                "One seed: the 20-seed medians and worst seeds are in docs/simulation.md "
+                "(`tandemarm targets`).", ""]
+        out += render_targets({c: [v] for c, v in vals.items()})
+        out.append("")
     rows = [r for ctx in ctxs.values() for r in _limits_rows(ctx)]
     out += ["## Actuator limits hit", "",
             "Clipped: share of the samples where a command was clipped (rotor speed, vane "
@@ -368,7 +423,8 @@ def render_markdown(results: Mapping[str, Any],
     out += _table(["scenario", "run", "controller", "status", "rotor speed clipped",
                    "vane clipped", "joint torque clipped", "on torque–speed line",
                    "joint speed max / limit (rad/s)",
-                   "rotor speed range (rpm)", "vane max (deg)", "tilt max (deg)"], rows)
+                   "rotor speed range (rpm)", "vane max (deg)", "tilt max (deg)",
+                   "posture reshaped (governor)"], rows)
     out.append("")
     if figures is None:
         from tandemarm.sim.figures import figure_names

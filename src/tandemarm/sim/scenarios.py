@@ -403,7 +403,7 @@ def _signals(name: str, r_i: int, run: RunSpec, params: Params, origin, n_max: i
 
 
 def _batches(names, params, designs: dict[str, Any], controllers, seed, noise, delay, gust,
-             n_sub, say, sat_aware=None, ts: float | None = None
+             n_sub, say, sat_aware=None, ts: float | None = None, x0=None
              ) -> tuple[dict[str, Scenario], list[_Batch], int]:
     """The scenarios' signals and one batch per loop structure (controller group)."""
     from tandemarm.sim.controllers import controller
@@ -437,7 +437,7 @@ def _batches(names, params, designs: dict[str, Any], controllers, seed, noise, d
                 for c in cs:
                     jobs.append((name, run.label, c, run.p_ref.shape[0]))
                     bps.append(bp_c[c])
-                    x0s.append(np.asarray(designs[c].x_trim))
+                    x0s.append(np.asarray(designs[c].x_trim if x0 is None else x0))
                     exos.append(signals[(name, r_i)])
         bp = jax.tree.map(lambda *a: jnp.stack(a), *bps)
         exo = {k: np.stack([e[k] for e in exos]) for k in exos[0]}
@@ -506,7 +506,7 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
                   noise: bool = False, delay: bool = False, gust: str = "light",
                   design=None, designs: dict[str, Any] | None = None,
                   n_sub: int | None = None, sat_aware: bool | None = None,
-                  progress: Callable[[str], None] | None = None
+                  x0=None, progress: Callable[[str], None] | None = None
                   ) -> dict[str, ScenarioResult]:
     """Run scenarios with the given controllers, one batch per loop structure (module
     docstring).
@@ -539,6 +539,9 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
         Whether the AC's L1 predictor takes the actuators' clipping as a known input
         (default :data:`~tandemarm.sim.closed_loop.SAT_AWARE`); False is eqs 29–56 as
         printed.
+    x0 : array (18,), optional
+        Initial state of every run (default each design's hover trim): a vehicle whose
+        parameters differ from the design's starts from its own trim.
     progress : callable(str), optional
 
     Returns
@@ -563,7 +566,7 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
             given["ac-rt"] = retune_for_l1(design, progress=say)
     designs = designs_for(controllers, params, gains, given, progress=say)
     scen, batches, delay_n = _batches(names, params, designs, controllers, seed, noise, delay,
-                                      gust, n_sub, say, sat_aware)
+                                      gust, n_sub, say, sat_aware, x0=x0)
     runs: dict[tuple[str, str, str], dict[str, np.ndarray]] = {}
     ts = float(designs[controllers[0]].ts)
     for b in batches:
@@ -577,8 +580,9 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
         pre, at_trim = met.per_sample_batch(params, ref_design, res.x, res.signals)
         for j, (nm, label, c, n) in enumerate(b.jobs):
             tr = {"t": res.t[:n], "x": res.x[j, :n + 1], "ok": res.ok[j, :n]}
+            # the gripper target enters as (p, ṗ, p̈); the records keep its position
             tr.update({k: v[j, :n] for k, v in res.signals.items()
-                       if k not in ("noise", "imu_noise")})
+                       if k not in ("noise", "imu_noise", "ee_ref", "ee_mode")})
             run = next(r for r in scen[nm].runs if r.label == label)
             if run.ee_ref is not None:
                 tr["ee_ref"] = run.ee_ref + np.asarray(designs[c].x_trim[0:3])

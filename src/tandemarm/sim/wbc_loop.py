@@ -27,6 +27,7 @@ from tandemarm.control import estimator as est
 from tandemarm.control import wbc as wbcmod
 from tandemarm.sim.closed_loop import (
     SCENARIO_EXOGENOUS,
+    SCENARIO_OPTIONAL,
     Block,
     Loop,
     actuator_block,
@@ -52,7 +53,8 @@ def estimator_block() -> Block:
 
 
 _WBC_IN = ("xh", "acc", "p_ref", "q_ref", "ee_ref", "ee_mode", "payload_est")
-_WBC_OUT = ("u_b", "tau_cmd", "gov_dev", "alloc_short", "d_hat", "att_des", "q_des", "v_air")
+_WBC_OUT = ("u_b", "tau_cmd", "gov_dev", "alloc_short", "d_hat", "att_des", "q_des", "v_air",
+            "roll_budget")
 
 
 def wbc_block() -> Block:
@@ -75,7 +77,7 @@ def wbc_loop(ts: float = 0.01, delay: int = 0, n_sub: int | None = None) -> Loop
     SCENARIO_EXOGENOUS`)."""
     blocks = [sensor_block(delay), imu_block(delay), estimator_block(), wbc_block(),
               actuator_block()]
-    return Loop(blocks, SCENARIO_EXOGENOUS, ts=ts, n_sub=n_sub)
+    return Loop(blocks, SCENARIO_EXOGENOUS, ts=ts, n_sub=n_sub, optional=SCENARIO_OPTIONAL)
 
 
 def wbc_block_params(design: wbcmod.WbcDesign) -> dict[str, Any]:

@@ -1,0 +1,263 @@
+"""The targets of tandemarm's whole-body controller (issue 13), over seeds and model errors.
+
+:data:`TARGETS` lists each figure of merit, where it comes from in a scenario's metrics
+(:func:`tandemarm.sim.metrics.scenario_metrics`) and its bound. :func:`target_values` reads
+them off one run of the scenarios; :func:`run_targets` flies every scenario over a range of
+seeds (sensor noise on, as the targets require) and, optionally, over the corners of a box
+of model errors (the controllers keep their nominal design: the plant is what is wrong);
+:func:`render_targets` writes the table: per controller the median over the seeds and the
+worst seed, and whether the median meets the bound (``tandemarm targets``, docs/simulation.md).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["CORNERS", "TARGETS", "Target", "corner_params", "render_targets", "run_targets",
+           "target_values"]
+
+
+@dataclass(frozen=True)
+class Target:
+    """One figure of merit: ``key`` (table row), the scenario, a description, the bound
+    (value ≤ bound; for ``lost`` the count of runs that lost control must be 0) and the
+    unit."""
+
+    key: str
+    scenario: str
+    text: str
+    bound: float
+    unit: str
+
+
+TARGETS = (
+    Target("3.1 max", "3.1", "3.1 gripper error, max", 0.01, "m"),
+    Target("3.1 rms", "3.1", "3.1 gripper error, RMS", 0.004, "m"),
+    Target("3.2 max", "3.2", "3.2 (+100 g at 1 s) gripper error, max", 0.02, "m"),
+    Target("3.2 rms", "3.2", "3.2 gripper error, RMS", 0.006, "m"),
+    Target("3.3 max", "3.3", "3.3 light turbulence gripper error, max", 0.10, "m"),
+    Target("3.3 rms", "3.3", "3.3 gripper error, RMS", 0.03, "m"),
+    Target("2 x", "2", "2 RMSE x", 0.02, "m"),
+    Target("2 y", "2", "2 RMSE y", 0.08, "m"),
+    Target("2 z", "2", "2 RMSE z", 0.02, "m"),
+    Target("2 psi", "2", "2 RMSE ψ", 1.0, "deg"),
+    Target("2 governor", "2", "2 joint reference reshaped (share of samples)", math.inf, "-"),
+    Target("1 x", "1", "1 t5% x", 2.0, "s"),
+    Target("1 y", "1", "1 t5% y", 2.5, "s"),
+    Target("1 z", "1", "1 t5% z", 1.5, "s"),
+    Target("1 psi", "1", "1 t5% ψ", 1.5, "s"),
+    Target("1 overshoot", "1", "1 overshoot, largest axis", 5.0, "%"),
+    Target("1 ss", "1", "1 steady error, largest axis (ψ: 1° counted as 1 cm)", 0.005, "m"),
+    Target("4 displacement", "4", "4 gripper displaced by the 2 N push, worst run", 0.02, "m"),
+    Target("4 recovery", "4", "4 back within 5 mm after the onset, worst run", 2.0, "s"),
+    Target("lost", "*", "runs that lost control (all scenarios)", 0.0, "runs"),
+)
+
+
+def _get(d: Any, *keys: Any) -> Any:
+    for k in keys:
+        if not isinstance(d, Mapping) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
+def target_values(metrics: Mapping[str, Mapping[str, Any]], controller: str
+                  ) -> dict[str, float]:
+    """The figures of :data:`TARGETS` for ``controller`` from one run of the scenarios
+    (``metrics[name]`` as :func:`~tandemarm.sim.metrics.scenario_metrics` returns);
+    scenarios not present give no entry."""
+    out: dict[str, float] = {}
+    lost = 0
+    for m in metrics.values():
+        for per in (m.get("runs") or {}).values():
+            lim = _get(per, controller, "limits")
+            if lim is not None and lim.get("lost_control"):
+                lost += 1
+    out["lost"] = float(lost)
+
+    def run(name, *keys):
+        m = metrics.get(name)
+        if m is None:
+            return None
+        lab = next(iter(m["runs"]))
+        return _get(m, "runs", lab, controller, *keys)
+
+    for name in ("3.1", "3.2", "3.3"):
+        e = run(name, "ee_error")
+        if e:
+            out[f"{name} max"] = float(e["max_norm_m"])
+            out[f"{name} rms"] = float(e["rms_norm_m"])
+    r = run("2", "rmse")
+    if r:
+        out.update({"2 x": r["x"], "2 y": r["y"], "2 z": r["z"], "2 psi": r["psi_deg"]})
+        gov = run("2", "limits", "governor_reshaped_fraction")
+        out["2 governor"] = float(gov) if gov is not None else 0.0
+    m1 = metrics.get("1")
+    if m1:
+        over, ss = [], []
+        for ax in ("x", "y", "z", "psi"):
+            st = _get(m1, "runs", f"{ax} step", controller, "step")
+            if st is None:
+                continue
+            out[f"1 {ax}"] = float(st["response_time_5pct_s"])
+            over.append(float(st["overshoot_pct"]))
+            e = abs(float(st["steady_state_error"]))
+            ss.append(e / 100.0 if ax == "psi" else e)  # 1° counts as 1 cm
+        if over:
+            out["1 overshoot"], out["1 ss"] = max(over), max(ss)
+    m4 = metrics.get("4")
+    if m4:
+        push = [_get(per, controller, "push") for per in m4["runs"].values()]
+        push = [p for p in push if p]
+        if push:
+            out["4 displacement"] = max(float(p["max_displacement_m"]) for p in push)
+            out["4 recovery"] = max(float(p["recovery_s"]) for p in push)
+    return out
+
+
+def _fmt(v: float, unit: str) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "—"
+    if math.isinf(v):
+        return "∞"
+    if unit == "m":
+        return f"{1000 * v:.1f} mm" if abs(v) < 0.1 else f"{v:.3f} m"
+    if unit == "runs":
+        return f"{v:.0f}"
+    if unit == "-":
+        return f"{100 * v:.1f} %"
+    return f"{v:.2f}"
+
+
+def render_targets(values: Mapping[str, Sequence[Mapping[str, float]]],
+                   bounded: str = "wbc") -> list[str]:
+    """Markdown table: one row per target, per controller the median over the seeds (and the
+    worst seed when there are several: the largest value; for ``lost``, the total), the
+    bound, and whether ``bounded``'s median meets it."""
+    ctrls = list(values)
+    n = max((len(v) for v in values.values()), default=0)
+    head = ["target", "bound"] + [_label(c) for c in ctrls] + [f"{_label(bounded)} meets it"]
+    rows = []
+    for t in TARGETS:
+        row = [t.text, "—" if math.isinf(t.bound) else
+               (f"{_fmt(t.bound, t.unit)}" if t.unit != "runs" else "0")]
+        med_b = None
+        for c in ctrls:
+            vs = [v[t.key] for v in values[c] if t.key in v]
+            if not vs:
+                row.append("—")
+                continue
+            if t.key == "lost":
+                total = sum(vs)
+                row.append(f"{total:.0f} of {len(vs)} seeds' runs" if n > 1 else f"{total:.0f}")
+                if c == bounded:
+                    med_b = total
+                continue
+            med = float(np.median(vs))
+            worst = float(np.max(vs))
+            row.append(_fmt(med, t.unit) + (f" ({_fmt(worst, t.unit)})" if n > 1 else ""))
+            if c == bounded:
+                med_b = med
+        if med_b is None or math.isinf(t.bound):
+            row.append("—")
+        else:
+            row.append("yes" if med_b <= t.bound + 1e-12 else "**no**")
+        rows.append(row)
+    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    if n > 1:
+        out += ["", f"Median over {n} seeds (worst seed in parentheses); sensor noise on."]
+    return out
+
+
+def _label(c: str) -> str:
+    from tandemarm.sim.controllers import CONTROLLERS
+
+    return CONTROLLERS[c].label if c in CONTROLLERS else c
+
+
+#: Model errors of the robustness corners (issue 13): mass and inertia ±10 %, the duct's
+#: deflection factor and thrust share ±20 %; every combination of the bounds.
+CORNERS = {"vehicle.mass": 0.10, "vehicle.inertia": 0.10, "duct.k_t": 0.20,
+           "duct.k_duct": 0.20}
+
+
+def corner_params(params, signs: Mapping[str, int]):
+    """``params`` with each quantity of :data:`CORNERS` scaled by 1 ± its bound (``signs``
+    maps a name to +1 or −1; missing names are left nominal)."""
+    from tandemarm.params import to_dict
+
+    raw = to_dict(params)
+    over = {}
+    for name, rel in CORNERS.items():
+        s = signs.get(name, 0)
+        if not s:
+            continue
+        group, field = name.split(".")
+        over[name] = (np.asarray(raw[group][field]) * (1.0 + s * rel)).tolist()
+    return params.replace(**over) if over else params
+
+
+def run_targets(seeds: Sequence[int], controllers: Sequence[str], params=None, *,
+                names: Sequence[str] | None = None, corners: bool = False,
+                corner_seed: int = 0, corner_controllers: Sequence[str] = ("wbc",),
+                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Fly every scenario with sensor noise for each seed, and optionally every corner of
+    :data:`CORNERS` (seed ``corner_seed``, ``corner_controllers``, each vehicle starting from
+    its own hover trim, the controllers designed on the nominal model).
+
+    Returns
+    -------
+    dict
+        ``"seeds"``: {controller: [values per seed]}; ``"metrics"``: {seed: {scenario:
+        metrics}}; ``"corners"``: [{"signs", "values": {controller: values}}] when asked;
+        ``"seconds"``.
+    """
+    from tandemarm.params import load_params
+    from tandemarm.sim.controllers import designs_for
+    from tandemarm.sim.scenarios import SCENARIOS, run_scenarios
+    from tandemarm.trim import hover_trim
+
+    t0 = time.perf_counter()
+    say = progress or (lambda s: None)
+    params = load_params() if params is None else params
+    names = tuple(SCENARIOS if names is None else names)
+    designs = designs_for(tuple(controllers), params, "ours", None, progress=say)
+    per_seed: dict[str, list[dict[str, float]]] = {c: [] for c in controllers}
+    metrics: dict[int, dict[str, Any]] = {}
+    for k, seed in enumerate(seeds):
+        t1 = time.perf_counter()
+        res = run_scenarios(names, params, controllers=controllers, seed=int(seed),
+                            noise=True, designs=designs)
+        metrics[int(seed)] = {n: r.metrics for n, r in res.items()}
+        for c in controllers:
+            per_seed[c].append(target_values(metrics[int(seed)], c))
+        say(f"seed {seed}: {k + 1}/{len(seeds)} done in {time.perf_counter() - t1:.1f} s "
+            f"({(time.perf_counter() - t0) / (k + 1) * (len(seeds) - k - 1):.0f} s left)")
+    out: dict[str, Any] = {"seeds": per_seed, "metrics": metrics, "seed_list": list(seeds)}
+    if corners:
+        rows = []
+        keys = list(CORNERS)
+        combos = list(itertools.product((-1, 1), repeat=len(keys)))
+        for k, signs in enumerate(combos):
+            t1 = time.perf_counter()
+            sg = dict(zip(keys, signs, strict=True))
+            p = corner_params(params, sg)
+            x0 = np.asarray(hover_trim(p).x, float)
+            res = run_scenarios(names, p, controllers=corner_controllers, seed=corner_seed,
+                                noise=True, designs=designs, x0=x0)
+            m = {n: r.metrics for n, r in res.items()}
+            rows.append({"signs": sg, "values": {c: target_values(m, c)
+                                                 for c in corner_controllers}})
+            say(f"corner {k + 1}/{len(combos)} {sg} in {time.perf_counter() - t1:.1f} s")
+        out["corners"] = rows
+    out["seconds"] = time.perf_counter() - t0
+    return out

@@ -1,0 +1,261 @@
+"""Stability margins of the whole-body controller on a linear model of the sampled loop.
+
+The controller (:mod:`tandemarm.control.wbc`) is nonlinear and runs at the sample time T_s
+with its estimator; its margins are those of the loop it closes around the vehicle, broken
+at the plant's inputs. :func:`linear_loop` builds that loop exactly as the simulation runs
+it — the same block functions (:mod:`tandemarm.sim.wbc_loop`) — linearised at a steady
+hover by forward-mode differentiation (JAX), with the plant replaced by a discrete linear
+model:
+
+    x_{k+1} = Φ x_k + Γ d_k            (the plant, zero-order hold over T_s)
+    s_{k+1} = S(s_k, x_k),  u_k = K(s_k, x_k)   (IMU, estimator and controller states s)
+
+broken at d = [u_b (4), τ (3)]: L(z) = −K(z) P(z) is the transfer from d to the command u
+with the loop open. The plant's model (``model``) is
+
+``"central"`` (the design model)
+    central differences of the nonlinear plant over amplitudes of flight
+    (:data:`AMPLITUDES`: 0.3 m/s, 0.1 rad/s, 0.02 rad, 0.02 in u_b, 0.05 N m): the ducts'
+    inflow model has no derivative at zero airspeed (docs/paper-audit.md finding 18), and the
+    one-sided Jacobian at hover understates the edgewise momentum drag by 1.42× (lateral)
+    and the gust force and moment alike; the central difference is the slope the vehicle
+    sees in small-amplitude flight (it moves by under 1 % from 0.1 to 1 m/s);
+``"jacobian"``
+    the forward-mode Jacobian at hover (the one-sided limit of the design of eqs 16–17).
+
+:func:`margins` maps the discrete loop to continuous time by the inverse bilinear (Tustin)
+transform, which maps the unit circle onto the imaginary axis one to one (frequencies warped,
+gains and phases kept), so :func:`tandemarm.control.analysis.loop_margins` gives the exact
+discrete-time margins: loop-at-a-time gain, phase and disk margins for every input, and the
+simultaneous disk margin of the four vehicle inputs.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["AMPLITUDES", "INPUTS", "linear_loop", "margins", "plant_model", "tustin_to_ct"]
+
+INPUTS = ("u_alt", "u_rol", "u_pit", "u_yaw", "tau_1", "tau_2", "tau_3")
+#: Central-difference amplitudes per state group and input (module docstring).
+AMPLITUDES = {"position": 0.05, "attitude": 0.02, "velocity": 0.3, "rate": 0.1,
+              "joint": 0.02, "joint_rate": 0.1, "u_b": 0.02, "tau": 0.05}
+
+
+def plant_model(params, design, model: str = "central") -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time (A (18, 18), B (18, 7)) of the plant at the design's hover trim,
+    inputs [u_b, τ] (torque-driven joints, no wind); ``model`` as the module docstring."""
+    from tandemarm.model.plant import Env, plant
+
+    if model not in ("central", "jacobian"):
+        raise ValueError(f"model = {model!r}: allowed 'central', 'jacobian'")
+    x0 = jnp.asarray(design.x_trim, dtype=float)
+    # the joints' holding torques at the trim (the arm at rest)
+    from tandemarm.model import multibody as mb
+    from tandemarm.model.rotations import euler_to_rotation
+
+    R = euler_to_rotation(x0[3], x0[4], x0[5])
+    g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
+    tau0 = mb.rnea(params, x0[12:15], jnp.zeros(9), jnp.zeros(9), g_b, 0.0)[6:9]
+    u0 = jnp.concatenate([jnp.asarray(design.ub_trim, dtype=float), tau0])
+    env = Env.calm()
+    f = jax.jit(lambda x, u: plant(params, x, u, env, "torque"))
+    if model == "jacobian":
+        A, B = jax.jacfwd(f, argnums=(0, 1))(x0, u0)
+        return np.asarray(A), np.asarray(B)
+    a = AMPLITUDES
+    hx = np.array([a["position"]] * 3 + [a["attitude"]] * 3 + [a["velocity"]] * 3
+                  + [a["rate"]] * 3 + [a["joint"]] * 3 + [a["joint_rate"]] * 3)
+    hu = np.array([a["u_b"]] * 4 + [a["tau"]] * 3)
+    E = np.eye(18)
+    A = np.stack([(np.asarray(f(x0 + hx[i] * E[i], u0)) - np.asarray(f(x0 - hx[i] * E[i], u0)))
+                  / (2 * hx[i]) for i in range(18)], axis=1)
+    Eu = np.eye(7)
+    B = np.stack([(np.asarray(f(x0, u0 + hu[i] * Eu[i])) - np.asarray(f(x0, u0 - hu[i] * Eu[i])))
+                  / (2 * hu[i]) for i in range(7)], axis=1)
+    return A, B
+
+
+def _zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    import scipy.linalg
+
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A * ts, B * ts
+    E = scipy.linalg.expm(M)
+    return E[:n, :n], E[:n, n:]
+
+
+def _split(tree):
+    """Float leaves (to differentiate) and a function rebuilding the tree from them."""
+    leaves, treedef = jax.tree.flatten(tree)
+    is_f = [jnp.issubdtype(jnp.asarray(v).dtype, jnp.floating) for v in leaves]
+    fl = [jnp.asarray(v, dtype=float) for v, k in zip(leaves, is_f, strict=True) if k]
+    shapes = [v.shape for v in fl]
+    sizes = [int(np.prod(s)) for s in shapes]
+    flat = jnp.concatenate([v.ravel() for v in fl]) if fl else jnp.zeros(0)
+
+    def rebuild(vec):
+        out, off, it = [], 0, iter(range(len(fl)))
+        for v, k in zip(leaves, is_f, strict=True):
+            if k:
+                i = next(it)
+                out.append(vec[off:off + sizes[i]].reshape(shapes[i]))
+                off += sizes[i]
+            else:
+                out.append(v)
+        return jax.tree.unflatten(treedef, out)
+
+    return flat, rebuild
+
+
+def linear_loop(params, design, *, mode: str = "joint", model: str = "central",
+                settle_s: float = 20.0) -> dict[str, Any]:
+    """The discrete loop (A, B, C) broken at the plant's inputs (module docstring).
+
+    ``mode``: ``"joint"`` (the arm holds its joint reference) or ``"task"`` (the arm holds the
+    gripper in the earth frame: scenario 3's mode). The blocks' states are taken at a steady
+    hover: the loop is flown ``settle_s`` seconds at the trim first (filters converged).
+
+    Returns
+    -------
+    dict
+        ``A, B, C`` (discrete, D = 0), ``ts``, ``n_plant``, ``inputs``.
+    """
+    from tandemarm.sim.closed_loop import imu_block
+    from tandemarm.sim.wbc_loop import estimator_block, wbc_block, wbc_block_params
+
+    if mode not in ("joint", "task"):
+        raise ValueError(f"mode = {mode!r}: allowed 'joint', 'task'")
+    ts = float(design.ts)
+    Ac, Bc = plant_model(params, design, model)
+    Phi, Gam = _zoh(Ac, Bc, ts)
+    bp = wbc_block_params(design)
+    blocks = [imu_block(0), estimator_block(), wbc_block()]
+    x0 = jnp.asarray(design.x_trim, dtype=float)
+    ee = jnp.zeros(9)
+    if mode == "task":
+        from tandemarm.model.multibody import end_effector
+
+        ee = ee.at[0:3].set(x0[0:3] + end_effector(params.arm, x0[12:15]))
+    q_ref = jnp.concatenate([x0[12:15], jnp.zeros(6)])
+    exo = {"p_ref": x0[jnp.array([0, 1, 2, 5])], "q_ref": q_ref, "ee_ref": ee,
+           "ee_mode": jnp.asarray(1.0 if mode == "task" else 0.0),
+           "payload_est": jnp.asarray(0.0), "imu_noise": jnp.zeros(3)}
+    names = [b.name for b in blocks]
+
+    def control(states, x):
+        sig = dict(exo)
+        sig["x"] = x
+        sig["y"] = x
+        new = {}
+        for b in blocks:
+            st, outs = b.step(params, bp.get(b.name), states[b.name],
+                              {k: sig[k] for k in b.inputs})
+            new[b.name] = st
+            sig.update(outs)
+        return new, jnp.concatenate([sig["u_b"], sig["tau_cmd"]])
+
+    states = {b.name: b.init(params, bp.get(b.name)) for b in blocks}
+    n_settle = round(settle_s / ts)
+
+    @jax.jit
+    def settle(st):
+        def body(s, _):
+            return control(s, x0)[0], None
+
+        return jax.lax.scan(body, st, None, length=n_settle)[0]
+
+    states = settle(states)
+    flat_s, rebuild = _split(states)
+    ns, nx = flat_s.shape[0], 18
+
+    @jax.jit
+    def step(z):
+        x, sv = z[:nx], z[nx:]
+        new, u = control(rebuild(sv), x)
+        return jnp.concatenate([_split(new)[0], u])
+
+    # the Jacobian by central differences of the compiled step (one compilation; forward-mode
+    # differentiation of the whole controller compiles for many minutes): the step is smooth
+    # at hover (no limit active), and a relative step of 1e-6 leaves errors near 1e-9
+    z0 = np.asarray(jnp.concatenate([x0, flat_s]))
+    hz = 1e-6 * np.maximum(np.abs(z0), 1e-2)
+    cols = []
+    for i in range(z0.size):
+        e = np.zeros_like(z0)
+        e[i] = hz[i]
+        cols.append((np.asarray(step(z0 + e)) - np.asarray(step(z0 - e))) / (2 * hz[i]))
+    J = np.stack(cols, axis=1)
+    Js, Ju = J[:ns], J[ns:]
+    n = nx + ns
+    A = np.zeros((n, n))
+    A[:nx, :nx] = Phi
+    A[nx:, :] = Js
+    B = np.zeros((n, 7))
+    B[:nx] = Gam
+    C = Ju
+    # drop the block states no output depends on (counters, exact constants): keep the loop
+    # minimal enough for the margin computations
+    return {"A": A, "B": B, "C": C, "ts": ts, "n_plant": nx, "inputs": INPUTS,
+            "blocks": names, "model": model, "mode": mode}
+
+
+def tustin_to_ct(A, B, C, D, ts: float) -> tuple[np.ndarray, ...]:
+    """Continuous-time system with the same frequency response on the imaginary axis as the
+    discrete (A, B, C, D) on the unit circle, under z = (1 + s T/2)/(1 − s T/2) (the inverse
+    bilinear transform): Ac = (2/T) (I + A)⁻¹ (A − I), Bc = (2/T) (I + A)⁻¹ B,
+    Cc = −C (Ã − I) with Ã = (I + A)⁻¹ (A − I), Dc = D − C (I + A)⁻¹ B. Needs −1 ∉ eig(A)."""
+    A, B, C, D = (np.asarray(M, float) for M in (A, B, C, D))
+    n = A.shape[0]
+    M = np.eye(n) + A
+    At = np.linalg.solve(M, A - np.eye(n))
+    Bt = np.linalg.solve(M, B)
+    return (2.0 / ts) * At, (2.0 / ts) * Bt, -C @ (At - np.eye(n)), D - C @ Bt
+
+
+def margins(lin: dict[str, Any], *, vehicle_only_multiloop: bool = True) -> dict[str, Any]:
+    """Loop-at-a-time and multiloop margins of :func:`linear_loop`'s loop (module docstring),
+    L = −K P (negative feedback); JSON-ready."""
+    import control
+
+    from tandemarm.control.analysis import loop_margins
+
+    A, B, C = lin["A"], lin["B"], lin["C"]
+    D = np.zeros((C.shape[0], B.shape[1]))
+    # the loop is L = −(d → u): negative-feedback convention
+    Ac, Bc, Cc, Dc = tustin_to_ct(A, B, -C, -D, lin["ts"])
+    # remove the modes that are neither controllable nor observable (exact zeros from block
+    # states that no signal reads) by a minimal realisation in continuous time
+    sys = control.minreal(control.ss(Ac, Bc, Cc, Dc), verbose=False)
+    # the discrete frequencies up to 0.999 of Nyquist, warped to the continuous equivalent
+    T = lin["ts"]
+    om = 2.0 / T * np.tan(np.logspace(-3, np.log10(0.999 * np.pi / T), 3000) * T / 2.0)
+    mg = loop_margins(sys, names=list(lin["inputs"]), omega=om, multiloop=False)
+    out = {"model": lin["model"], "mode": lin["mode"], "states": int(sys.nstates),
+           "closed_loop_stable": bool(mg.closed_loop_stable), "channels": {}}
+    w_warp = lambda w: 2.0 / lin["ts"] * np.arctan(w * lin["ts"] / 2.0)  # noqa: E731
+    for ch in mg.channels:
+        out["channels"][ch.name] = {
+            "disk_gm_db": float(ch.disk_gm_db), "disk_pm_deg": float(ch.disk_pm_deg),
+            "disk_alpha": float(ch.disk_alpha), "pm_deg": float(ch.pm_deg),
+            "gm_upper_db": float(ch.gm_upper_db), "gm_lower_db": float(ch.gm_lower_db),
+            "disk_omega_rad_s": float(w_warp(ch.disk_omega)) if np.isfinite(ch.disk_omega)
+            else None,
+            "crossovers_rad_s": [float(w_warp(w)) for w in ch.gain_crossover_freqs]}
+    if vehicle_only_multiloop:
+        # the arm's three loops closed (d_τ = u_τ), the four vehicle inputs varied together
+        Acl = A + B[:, 4:7] @ C[4:7]
+        Av, Bv, Cv, Dv = tustin_to_ct(Acl, B[:, :4], -C[:4], np.zeros((4, 4)), lin["ts"])
+        sub = control.minreal(control.ss(Av, Bv, Cv, Dv), verbose=False)
+        mv = loop_margins(sub, names=list(lin["inputs"][:4]), omega=om)
+        out["multiloop_vehicle"] = {"disk_alpha": float(mv.multiloop_disk_alpha),
+                                    "disk_gm_db": float(mv.multiloop_disk_gm_db),
+                                    "disk_pm_deg": float(mv.multiloop_disk_pm_deg),
+                                    "note": "the four vehicle inputs varied together, the "
+                                            "arm's loops closed"}
+    return out
