@@ -78,8 +78,8 @@ def test_reproduce_with_two_processes_writes_everything(tmp_path):
                           capture_output=True, text=True, timeout=1500)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for f in ("trim.json", "audit/audit.md", "controller_published.json",
-              "controller_ours.json", "controller_ours.composite.json",
-              "scenarios/scenarios.md", "scenarios/metrics_2.json",
+              "controller_ours.json", "controller_ours.composite.json", "controller_wbc.json",
+              "scenarios/scenarios.md", "scenarios/metrics_2.json", "scenarios/metrics_4.json",
               "scenarios/figures/fig17_scenario_2_tracking.png"):
         assert (out / f).stat().st_size > 0, f
     times = json.loads((out / "logs" / "times.json").read_text())
@@ -93,8 +93,9 @@ def test_reproduce_with_two_processes_writes_everything(tmp_path):
     from tandemarm.sim.scenarios import run_scenarios
 
     design = CompositeDesign.from_json((out / "controller_ours.composite.json").read_text())
-    mine = run_scenarios(["2"], load_params(), design=design, seed=0)["2"].metrics
+    mine = run_scenarios(["2"], load_params(), design=design, seed=0, noise=True)["2"].metrics
     theirs = json.loads((out / "scenarios" / "metrics_2.json").read_text())
+    assert set(theirs["runs"]["random joints"]) == {"bc", "ac", "ac-rt", "wbc"}
     for c in ("bc", "ac"):
         for axis in ("x", "y", "z", "psi_deg"):
             assert mine["table3"]["ours"][c][axis] == pytest.approx(

@@ -115,6 +115,9 @@ class WbcGains:
     governor_margin: float = 0.85  # static roll moment ≤ this × the vanes' moment at the window
     governor_catch_up: float = 2.0  # rad/s, the governed reference's return speed
     wind_aware: bool = True  # the vane window follows the observer's lateral airspeed
+    arm_feedforward: bool = True  # the arm's motion in the whole-body RNEA (off: arm at rest)
+    lateral_accel_share: float = 0.5  # measured (1) or desired (0) lateral accel. in the moments
+    observer: bool = True  # the disturbance observer's estimate is used (off: zero)
 
 
 @dataclass(frozen=True)
@@ -318,6 +321,9 @@ class WbcParams(NamedTuple):
     gov_limit: Array
     gov_catch: Array
     wind_aware: Array
+    arm_ff: Array  # 1: the arm's motion enters the vehicle's inverse dynamics
+    lat_share: Array  # weight of the measured lateral acceleration in the moments
+    dob_on: Array  # 1: the disturbance observer's estimate is used
     q0: Array
     ts: float
 
@@ -355,7 +361,8 @@ def wbc_params(design: WbcDesign) -> WbcParams:
         qd_max=f(g.arm_speed_share * float(model.joint.speed_max)),
         qdd_max=f(g.arm_accel_max), lateral_drag=f(design.lateral_drag),
         gov_limit=f(design.governor_limit), gov_catch=f(g.governor_catch_up),
-        wind_aware=f(1.0 if g.wind_aware else 0.0), q0=f(np.asarray(model.arm.q0, float)),
+        wind_aware=f(1.0 if g.wind_aware else 0.0),
+        arm_ff=f(1.0 if g.arm_feedforward else 0.0), lat_share=f(g.lateral_accel_share), dob_on=f(1.0 if g.observer else 0.0), q0=f(np.asarray(model.arm.q0, float)),
         ts=ts)
 
 
@@ -495,7 +502,7 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     v_exit = -wp.wm.kappa * wp.wind_aware * v_air
     W_cmd = al.model_wrench(m, wp.wm, state.u_prev, v_exit)
     d_raw = W_meas - W_cmd
-    d_hat = jnp.where(started, state.d_hat + wp.a_dob * (d_raw - state.d_hat), 0.0)
+    d_hat = jnp.where(started, state.d_hat + wp.a_dob * (d_raw - state.d_hat), 0.0) * wp.dob_on
     # ---- reference models (x, y, z, ψ): start at the first command
     cmd = p_ref.at[3].set(state.ref[3, 0] + _wrap(p_ref[3] - state.ref[3, 0]))
     ref0 = jnp.where(started, state.ref,
@@ -524,14 +531,19 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     # ---- required force for the desired acceleration, with the arm as commanded
     a_des = a_cmd[0:3]
     vdot_des = R.T @ a_des - jnp.cross(w, v_b)
-    W1 = mb.rnea(m, q, nu, jnp.concatenate([vdot_des, jnp.zeros(3), qdd_cmd]), g_b,
+    # (with ``arm_feedforward`` off the vehicle's model sees the arm at rest in its posture)
+    nu_ff = jnp.concatenate([v_b, w, wp.arm_ff * qd])
+    qdd_ff = wp.arm_ff * qdd_cmd
+    W1 = mb.rnea(m, q, nu_ff, jnp.concatenate([vdot_des, jnp.zeros(3), qdd_ff]), g_b,
                  payload)
     # the moments are those of the acceleration the vehicle will have: in the body's x and
-    # y it cannot follow v̇_des at once (it must tilt first), so the measured one stands in
-    # there (the arm hanging below would otherwise be "accelerated" sideways by a roll
-    # moment the vehicle never needs, and the vanes spent on it)
-    vdot_exp = jnp.stack([acc_f[0], acc_f[1], vdot_des[2]])
-    W1e = mb.rnea(m, q, nu, jnp.concatenate([vdot_exp, jnp.zeros(3), qdd_cmd]), g_b,
+    # y it follows v̇_des only through its tilt, so there the measured acceleration of the
+    # last sample stands in (docs/wbc.md: with v̇_des the arm hanging below is "accelerated"
+    # sideways in a gust by a roll moment the vehicle never needs, which spends the vanes
+    # and lost the vehicle in light turbulence)
+    vdot_exp = jnp.concatenate([wp.lat_share * acc[0:2] + (1.0 - wp.lat_share) * jnp.clip(
+        vdot_des[0:2], -g * jnp.tan(wp.pitch_max), g * jnp.tan(wp.pitch_max)), vdot_des[2:3]])
+    W1e = mb.rnea(m, q, nu_ff, jnp.concatenate([vdot_exp, jnp.zeros(3), qdd_ff]), g_b,
                   payload)
     # the thrust vector takes the observer's estimate through a second, slower low-pass
     # (τ_tilt): the tilt cannot follow faster, and the estimate's noise would reach the
@@ -611,8 +623,8 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     integ = jnp.clip(integ, -wp.integral_max / wp.ki, wp.integral_max / wp.ki)
     arm_wind = (jnp.abs(tau_u) > tmax) & (ea * tau_u > 0)
     arm_integ = state.arm_integ + jnp.where(arm_wind, 0.0, ts * ea)
-    new = WbcState(ref, integ, arm_integ, d_hat, d_slow, v_air, alloc.ub, qdd_ach, acc_f, qd,
-                   tau_ext, gst, jnp.asarray(True))
+    new = WbcState(ref, integ, arm_integ, d_hat, d_slow, v_air, alloc.ub, qdd_ach, acc_f,
+                   qd, tau_ext, gst, jnp.asarray(True))
     return new, {"u_b": alloc.ub, "tau_cmd": tau, "gov_dev": gov_dev,
                  "alloc_short": alloc.short, "d_hat": d_hat, "att_des": att_des,
                  "q_des": qr[0:3], "v_air": v_air,
