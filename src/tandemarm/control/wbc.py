@@ -362,8 +362,8 @@ def wbc_params(design: WbcDesign) -> WbcParams:
         qdd_max=f(g.arm_accel_max), lateral_drag=f(design.lateral_drag),
         gov_limit=f(design.governor_limit), gov_catch=f(g.governor_catch_up),
         wind_aware=f(1.0 if g.wind_aware else 0.0),
-        arm_ff=f(1.0 if g.arm_feedforward else 0.0), lat_share=f(g.lateral_accel_share), dob_on=f(1.0 if g.observer else 0.0), q0=f(np.asarray(model.arm.q0, float)),
-        ts=ts)
+        arm_ff=f(1.0 if g.arm_feedforward else 0.0), lat_share=f(g.lateral_accel_share),
+        dob_on=f(1.0 if g.observer else 0.0), q0=f(np.asarray(model.arm.q0, float)), ts=ts)
 
 
 class WbcState(NamedTuple):
