@@ -118,7 +118,8 @@ def test_a_wrong_noise_model_is_caught(params):
 
 def test_steady_state_matches_the_riccati_solution(params):
     """The propagated covariance of a long hover converges to the discrete Riccati
-    solution (SciPy) the docs quote, and the estimate is far better than the fixes."""
+    solution of the 9-state hover model (SciPy) the docs quote, and the estimate is far
+    better than the fixes."""
     ep = est.estimator_params(params)
     st = est.init()
     y = jnp.zeros(18).at[13].set(math.pi / 2)
@@ -127,6 +128,8 @@ def test_steady_state_matches_the_riccati_solution(params):
     for _ in range(4000):
         st = step(st)
     ref = est.steady_gains(ep)
-    np.testing.assert_allclose(np.asarray(st.P[2]), ref["P_translation"], rtol=1e-6)
-    np.testing.assert_allclose(float(st.Pa[0]), ref["P_attitude"], rtol=1e-4)
-    assert math.sqrt(ref["P_translation"][0, 0]) < 0.2 * ep.sigma_p
+    np.testing.assert_allclose(np.asarray(st.P), ref["P"], rtol=1e-6, atol=1e-15)
+    assert ref["sigma_position"].max() < 0.2 * ep.sigma_p
+    # the tilt is observed through the accelerometer and the position fixes: roll and pitch
+    # better than yaw, which only the gyro and the attitude fix see
+    assert ref["sigma_attitude"][0] < ref["sigma_attitude"][2]

@@ -85,7 +85,7 @@ def test_reproduce_with_two_processes_writes_everything(tmp_path):
     times = json.loads((out / "logs" / "times.json").read_text())
     assert times["jobs"] == 2 and not times["failed"]
     assert set(times["stages_s"]) == {"trim", "audit", "design-published", "design-ours",
-                                      "scenarios"}
+                                      "design-wbc", "scenarios"}
     assert "[scenarios" in proc.stdout and "compiled in" in proc.stdout
     assert "simulated in" in (out / "logs" / "scenarios.log").read_text()
 

@@ -207,8 +207,11 @@ def test_jax_scan_reproduces_numpy_series():
     p = wind.dryden_params("severe", 2.5, dt, wind.convection_speed(0.0))
     z0, xi = wind.gust_noise(n, seed)
 
+    traces = []
+
     @jax.jit
     def run(p, z0, xi):
+        traces.append(1)  # a side effect at trace time: counts the traces (compilations)
         return jax.lax.scan(lambda x, e: wind.gust_step(x, e, p), wind.gust_init(p, z0), xi)[1]
 
     g = np.asarray(run(p, jnp.asarray(z0), jnp.asarray(xi)))
@@ -217,7 +220,7 @@ def test_jax_scan_reproduces_numpy_series():
     # new parameters are traced arrays: no recompilation
     p2 = wind.dryden_params("light", 40.0, dt, 12.0)
     run(p2, jnp.asarray(z0), jnp.asarray(xi))
-    assert run._cache_size() == 1
+    assert len(traces) == 1
 
 
 def test_key_driven_generator_is_stationary():

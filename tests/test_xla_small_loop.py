@@ -70,6 +70,8 @@ def test_single_run_is_one_function_batch_is_not_and_they_agree(params):
            "payload_est": run.payload_est[:n], "wind": run.wind[:n],
            "noise": np.zeros((n, 18))}
     loop = composite_loop(design.ts)
+    # the optional signals (zero when absent) are inputs of the compiled function too
+    exo.update({k: np.zeros((n, *shape)) for k, shape in loop.optional.items() if k not in exo})
     bp = composite_block_params(design, adaptive=True)
     exo_j = {k: jnp.asarray(v, dtype=float) for k, v in exo.items()}
     x0 = jnp.asarray(design.x_trim)

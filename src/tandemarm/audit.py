@@ -7,7 +7,9 @@ Three parts, each a pure function returning plain data (the CLI renders them):
   inner closed loop A_ad = A − B(K_b + K_f C) under the control law (24), DC tracking of r_b,
   and loop-at-a-time / disk margins at the plant input;
 * :func:`calibrate.compare_with_published` — our hover Jacobian next to eq. (19);
-* :func:`calibrate.calibrate` — the grey-box fit of the open parameters.
+* :func:`calibrate.calibrate` — the grey-box fit of the open parameters;
+* :func:`roll_authority` — the vanes' roll moment against deflection and side wind, and the
+  arm's static roll moment over Table 2's joint ranges (docs/paper-audit.md C6).
 
 docs/paper-audit.md is kept by hand; every number it quotes under "tandemarm audit" is
 recomputed here.
@@ -20,7 +22,7 @@ import numpy as np
 from tandemarm import published
 from tandemarm.control.analysis import hinf_norm, loop_margins, spectral_abscissa
 
-__all__ = ["VARIANTS", "printed_controller_checks", "render_markdown"]
+__all__ = ["VARIANTS", "printed_controller_checks", "render_markdown", "roll_authority"]
 
 VARIANTS = ("printed", "swap_columns_13", "swap_rows_13")
 
@@ -79,8 +81,114 @@ def _c(z: complex) -> str:
     return f"{z.real:+.4f}" if abs(z.imag) < 5e-5 else f"{z.real:+.4f}{z.imag:+.4f}j"
 
 
+def roll_authority(params, *, grid: int = 41, samples: int = 20000, seed: int = 0) -> dict:
+    """Roll authority against the arm's roll moment (docs/paper-audit.md C6), computed.
+
+    * the vanes' roll moment (both ducts, the plant's vane model at the hover trim's exit
+      flow) over the ±25° travel: its peak and where, at 14° and at the stop; the same with a
+      lateral wind of 1.5 and 3 m/s (the most and the least over the travel and inside the
+      unstalled window of the whole-body controller's allocation);
+    * the arm's static roll moment about the vehicle CG (level, no payload and 0.1 kg) over a
+      ``grid``³ grid of Table 2's joint ranges: its largest value and where;
+    * the share of the joint range of scenario 2 (Table 2's ranges less 5°, sampled
+      uniformly, ``samples`` points) whose static roll moment exceeds the vanes' peak and the
+      whole-body controller's governor limit.
+    """
+    import math
+
+    import jax
+    import jax.numpy as jnp
+
+    from tandemarm.control import allocation as al
+    from tandemarm.control.governor import static_moment
+    from tandemarm.sim.scenarios import JOINT_MARGIN_DEG
+
+    d = np.linspace(-25.0, 25.0, 2001)
+    We, kappa = al._trim_exit_flow(params)
+    curve = al.vane_moment_curve(params, d, We=We)
+    k = int(np.argmax(curve))
+    out = {"exit_flow_m_s": We, "peak_Nm": float(curve[k]), "peak_deg": float(-d[k]),
+           "at_14_deg_Nm": float(al.vane_moment_curve(params, np.array([-14.0]), We=We)[0]),
+           "at_stop_Nm": float(al.vane_moment_curve(params, np.array([-25.0]), We=We)[0]),
+           "stall_deg": math.degrees(al.stall_angle(params)), "wind": []}
+    # with a lateral wind: the roll moment of the whole aerodynamics (the ducts' momentum
+    # drag at the inlet lip and the vanes in the deflected exit flow) over the travel
+    from tandemarm.model.plant import Env, aero_wrench, mixer
+    from tandemarm.trim import hover_trim
+
+    tr = hover_trim(params)
+    x = jnp.asarray(tr.x)
+    ub0 = np.asarray(tr.ub, float)
+
+    @jax.jit
+    def mx_wind(delta_deg, vw):
+        ub = jnp.asarray(ub0).at[1].set(-jnp.radians(delta_deg) / params.mixer.delta_rol)
+        om, de = mixer(params, ub)
+        return aero_wrench(params, x, om, de, Env(jnp.array([0.0, vw, 0.0]),
+                                                  jnp.asarray(0.0))).wrench[3]
+
+    a_lim = al.stall_angle(params) - math.radians(1.0)
+    for vw in (0.0, 1.5, 3.0):
+        c = np.asarray(jax.vmap(lambda dd, vw=vw: mx_wind(dd, vw))(jnp.asarray(d)))
+        alpha_e = math.degrees(math.atan2(kappa * vw, We))
+        inside = np.abs(d + alpha_e) <= math.degrees(a_lim)
+        out["wind"].append({"wind_m_s": vw, "max_Nm": float(c.max()), "min_Nm": float(c.min()),
+                            "at_zero_deflection_Nm": float(np.interp(0.0, d, c)),
+                            "max_unstalled_Nm": float(c[inside].max()),
+                            "min_unstalled_Nm": float(c[inside].min())})
+    arm = params.arm
+    lo, hi = np.asarray(arm.q_min, float), np.asarray(arm.q_max, float)
+    axes = [np.linspace(lo[i], hi[i], grid) for i in range(3)]
+    Q = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    mom = jax.jit(jax.vmap(lambda q, m: static_moment(params, q, m)[0], in_axes=(0, None)))
+    for pl in (0.0, 0.1):
+        mx = np.abs(np.asarray(mom(jnp.asarray(Q), pl)))
+        j = int(np.argmax(mx))
+        out[f"arm_max_Nm_payload_{pl:g}"] = float(mx[j])
+        out[f"arm_max_posture_deg_payload_{pl:g}"] = np.degrees(Q[j]).round(1).tolist()
+    rng = np.random.default_rng(seed)
+    m5 = math.radians(JOINT_MARGIN_DEG)
+    S = rng.uniform(lo + m5, hi - m5, size=(samples, 3))
+    ms = np.abs(np.asarray(mom(jnp.asarray(S), 0.0)))
+    from tandemarm.control.wbc import WbcGains
+
+    gov_lim = WbcGains().governor_margin * float(abs(al.vane_moment_curve(
+        params, np.array([-math.degrees(a_lim)]), We=We)[0]))
+    out["scenario2_range_beyond_peak"] = float(np.mean(ms > out["peak_Nm"]))
+    out["scenario2_range_beyond_governor"] = float(np.mean(ms > gov_lim))
+    out["governor_limit_Nm"] = gov_lim
+    return out
+
+
+def _render_authority(a: dict) -> list[str]:
+    L = ["## Roll authority against the arm (docs/paper-audit.md C6)", "",
+         f"Vanes, both ducts, hover exit flow {a['exit_flow_m_s']:.2f} m/s: roll moment peak "
+         f"{a['peak_Nm']:.3f} N m at {a['peak_deg']:.2f}° of deflection (the polar's lift peak "
+         f"is at {a['stall_deg']:.2f}° angle of attack), {a['at_14_deg_Nm']:.3f} N m at 14°, "
+         f"{a['at_stop_Nm']:.3f} N m at the 25° stop.", "",
+         "With a lateral wind (towards +y, the vehicle holding its place): the roll moment of "
+         "the whole aerodynamics (the ducts' momentum drag at the inlet lip and the vanes in "
+         "the exit flow the wind deflects) over the vanes' travel and inside the whole-body "
+         "controller's unstalled window:", "",
+         "| lateral wind (m/s) | at zero deflection (N m) | most / least over the travel (N m) "
+         "| most / least unstalled (N m) |", "|---|---|---|---|"]
+    for w in a["wind"]:
+        L.append(f"| {w['wind_m_s']:g} | {w['at_zero_deflection_Nm']:+.3f} | "
+                 f"{w['max_Nm']:+.3f} / {w['min_Nm']:+.3f} | "
+                 f"{w['max_unstalled_Nm']:+.3f} / {w['min_unstalled_Nm']:+.3f} |")
+    L += ["", f"Arm, static roll moment about the vehicle CG over Table 2's ranges: at most "
+          f"{a['arm_max_Nm_payload_0']:.3f} N m (posture {a['arm_max_posture_deg_payload_0']} "
+          f"deg), {a['arm_max_Nm_payload_0.1']:.3f} N m with 0.1 kg in the gripper.", "",
+          f"Scenario 2's range (Table 2 less 5°, uniform): "
+          f"{100 * a['scenario2_range_beyond_peak']:.1f} % of it needs more static roll "
+          f"moment than the vanes' peak; {100 * a['scenario2_range_beyond_governor']:.1f} % "
+          f"more than the whole-body controller's governor limit "
+          f"({a['governor_limit_Nm']:.3f} N m).", ""]
+    return L
+
+
 def render_markdown(checks: dict, comparison: dict | None = None,
-                    calibration=None) -> str:
+                    calibration=None, authority: dict | None = None) -> str:
     """A readable report of the audit figures (Markdown)."""
     L = ["# tandemarm audit", "",
          "Computed by `tandemarm audit`; docs/paper-audit.md explains each finding.", "",
@@ -149,4 +257,6 @@ def render_markdown(checks: dict, comparison: dict | None = None,
                               strict=True):
             L.append(f"| {n} | {p:+.4f} | {a:+.4f} | {b:+.4f} |")
         L.append("")
+    if authority is not None:
+        L += _render_authority(authority)
     return "\n".join(L)

@@ -140,7 +140,7 @@ def _cmd_linearize(args: argparse.Namespace) -> int:
 
 
 def _cmd_audit(args: argparse.Namespace) -> int:
-    from tandemarm.audit import printed_controller_checks, render_markdown
+    from tandemarm.audit import printed_controller_checks, render_markdown, roll_authority
     from tandemarm.calibrate import calibrate, compare_with_published
     from tandemarm.params import load_params
 
@@ -157,10 +157,12 @@ def _cmd_audit(args: argparse.Namespace) -> int:
               flush=True)
         cal = calibrate(params, progress=lambda k, c: print(f"  evaluation {k}: cost {c:.4g}",
                                                              flush=True) if k % 20 == 0 else None)
-    md = render_markdown(checks, comparison, cal)
+    print("roll authority of the vanes against the arm's moment (C6)", flush=True)
+    authority = roll_authority(params)
+    md = render_markdown(checks, comparison, cal, authority)
     (out / "audit.md").write_text(md)
     (out / "audit.json").write_text(json.dumps(_jsonable({
-        "printed": checks, "comparison": comparison,
+        "printed": checks, "comparison": comparison, "roll_authority": authority,
         "calibration": None if cal is None else {
             k: getattr(cal, k) for k in ("names", "initial", "fitted", "targets", "paper",
                                          "model_initial", "model_fitted", "cost_initial",
@@ -252,6 +254,40 @@ def _cmd_design(args: argparse.Namespace) -> int:
     fig = plot_margins(L, mg, out.with_suffix(".margins.png"),
                        f"inner loop at the plant input, {source} (cf. paper Fig. 14)")
     print(f"wrote {out} and {fig}")
+    return 0
+
+
+def _cmd_design_wbc(args: argparse.Namespace) -> int:
+    from tandemarm.control.wbc import design_wbc
+    from tandemarm.params import load_params
+    from tandemarm.sim.io import jsonable
+    from tandemarm.sim.wbc_analysis import linear_loop, margins
+
+    params = load_params(args.config)
+    t0 = time.perf_counter()
+    print("designing tandemarm's whole-body controller ...", flush=True)
+    des = design_wbc(params, progress=lambda s: print(f"  {s}", flush=True))
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    res = {"design": json.loads(des.to_json()), "margins": []}
+    models = ("central", "jacobian") if args.both_models else ("central",)
+    for model in models:
+        for mode in ("joint", "task"):
+            print(f"margins of the sampled loop, {model} model, arm in {mode} mode ...",
+                  flush=True)
+            m = margins(linear_loop(params, des, mode=mode, model=model))
+            res["margins"].append(m)
+            print(f"  {'input':<7}{'disk GM (dB)':>13}{'disk PM (deg)':>14}{'PM (deg)':>10}"
+                  f"{'GM up/down (dB)':>18}")
+            for name, ch in m["channels"].items():
+                print(f"  {name:<7}{ch['disk_gm_db']:>13.2f}{ch['disk_pm_deg']:>14.1f}"
+                      f"{ch['pm_deg']:>10.1f}{ch['gm_upper_db']:>9.1f}/{ch['gm_lower_db']:.1f}")
+            mv = m["multiloop_vehicle"]
+            print(f"  four vehicle inputs together: ±{mv['disk_gm_db']:.2f} dB, "
+                  f"±{mv['disk_pm_deg']:.1f}°; closed loop "
+                  f"{'stable' if m['closed_loop_stable'] else 'UNSTABLE'}")
+    out.write_text(json.dumps(jsonable(res), indent=1))
+    print(f"wrote {out} ({time.perf_counter() - t0:.1f} s)")
     return 0
 
 
@@ -468,6 +504,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="out/controller.json", help="controller file to write")
     p.set_defaults(fn=_cmd_design)
+    p = sub.add_parser("design-wbc", help="tandemarm's whole-body controller: design and "
+                                          "stability margins of the sampled loop")
+    p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
+    p.add_argument("--both-models", action="store_true",
+                   help="margins on the one-sided hover Jacobian too (default: the "
+                        "central-difference design model only)")
+    p.add_argument("--out", default="out/controller_wbc.json", help="file to write")
+    p.set_defaults(fn=_cmd_design_wbc)
     p = sub.add_parser("reproduce", help="the main job: trims, audit, both designs and the "
                                          "section-4 scenarios, to files")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")

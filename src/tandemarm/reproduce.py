@@ -14,7 +14,10 @@ Stages and what each writes under the output folder:
 ``scenarios``
     the simulation study of section 4 and scenario 4 with every registered controller (BC,
     AC, AC retuned, tandemarm's whole-body controller), seed 0, sensor noise on →
-    ``scenarios/`` (and ``controller_wbc.json``, the whole-body controller's design).
+    ``scenarios/``;
+``design-wbc``
+    tandemarm's whole-body controller and the stability margins of its sampled loop →
+    ``controller_wbc.json``.
 
 The one dependency: ``scenarios`` flies the controller of ``design-ours``. With ``jobs = 1``
 the stages run one after another in this process. With ``jobs ≥ 2`` (the default on a
@@ -55,10 +58,11 @@ REFERENCE_TRIMS = (  # (posture [deg], payload [kg]) reported by `reproduce`
 )
 
 #: Stage names in the order a serial run takes them.
-STAGES = ("trim", "audit", "design-published", "design-ours", "scenarios")
+STAGES = ("trim", "audit", "design-published", "design-ours", "design-wbc", "scenarios")
 #: The order stages are handed to worker processes: the longest chain first (the scenario
 #: worker compiles while ``design-ours`` runs), then the independent stages.
-_PARALLEL_ORDER = ("scenarios", "design-ours", "trim", "audit", "design-published")
+_PARALLEL_ORDER = ("scenarios", "design-ours", "trim", "audit", "design-published",
+                   "design-wbc")
 _DESIGN_FILE = "controller_ours.composite.json"
 _WBC_FILE = "controller_wbc.json"
 #: BLAS/OpenMP threads of the worker processes (unless set already): the design's matrices
@@ -119,6 +123,14 @@ def _stage_design_ours(config: str | None, out: Path, design_queue=None) -> str:
     return str(out / _DESIGN_FILE)
 
 
+def _stage_design_wbc(config: str | None, out: Path, design_queue=None) -> None:
+    from tandemarm.cli import _cmd_design_wbc
+
+    print("== tandemarm's whole-body controller: design and margins ==", flush=True)
+    _cmd_design_wbc(argparse.Namespace(config=config, out=str(out / _WBC_FILE),
+                                       both_models=False))
+
+
 def _stage_scenarios(config: str | None, out: Path, design_queue=None) -> None:
     from tandemarm.cli import _write_scenarios
     from tandemarm.control.composite import CompositeDesign, retune_for_l1
@@ -145,7 +157,6 @@ def _stage_scenarios(config: str | None, out: Path, design_queue=None) -> None:
     else:
         wbc = design_wbc(params, progress=say)
         composite = CompositeDesign.from_json((out / _DESIGN_FILE).read_text())
-    (out / _WBC_FILE).write_text(wbc.to_json())
     designs = {"bc": composite, "ac": composite, "ac-rt": retune_for_l1(composite, progress=say),
                "wbc": wbc}
     results = run_scenarios(SCENARIOS, params, controllers=controllers, gains="ours",
@@ -155,7 +166,8 @@ def _stage_scenarios(config: str | None, out: Path, design_queue=None) -> None:
 
 _FUNCS: dict[str, Callable[..., Any]] = {
     "trim": _stage_trim, "audit": _stage_audit, "design-published": _stage_design_published,
-    "design-ours": _stage_design_ours, "scenarios": _stage_scenarios,
+    "design-ours": _stage_design_ours, "design-wbc": _stage_design_wbc,
+    "scenarios": _stage_scenarios,
 }
 
 # ------------------------------------------------------------------------------ workers

@@ -34,9 +34,12 @@ Stall-aware allocation (:func:`allocate`)
     ≈ 4° per m/s) is kept in [−α_lim, α_lim], α_lim = α_peak − ``stall_margin`` (1° by
     default): the moment curve, not the ±25° travel, bounds the command. Inside that window
     the moment is monotone in δ and the required moment is met by Newton's method on the
-    smooth polar (4 steps); beyond it the command stays at the window's edge and the
-    shortfall is flagged. The rotors are allocated in order of priority: thrust, pitch, then
-    yaw, inside the speed range [Ω_min, Ω_max].
+    smooth polar (4 steps; then, once the rotors are allocated, 3 more on the window of the
+    exit flows of that rotor command, so the bound holds for the flow the vanes see); beyond
+    it the command stays at the window's edge and the shortfall is flagged. Each duct's vanes
+    see their own exit flow (∝ r ± the pitch differential): the window is that of the duct
+    whose flow angle is the larger. The rotors are allocated in order of priority: thrust,
+    pitch, then yaw, inside the speed range [Ω_min, Ω_max].
 """
 
 from __future__ import annotations
@@ -97,12 +100,25 @@ def stall_angle(params: Params, hi_deg: float = 30.0) -> float:
     return float(a[k])
 
 
-def vanes(params: Params, wm: WrenchModel, delta: Array, r: Array, v_exit: Array
-          ) -> tuple[Array, Array]:
-    """Vane force of both ducts (3,) [N, body] and roll moment [N m] for deflection ``delta``
-    [rad], collective ratio ``r`` and the exit's lateral air velocity ``v_exit`` [m/s]."""
-    F = 2.0 * vane_force(params, delta, v_exit, wm.We0 * r)
-    return F, -params.vane.z * F[1]
+def vanes(params: Params, wm: WrenchModel, delta: Array, r: Array, v_exit: Array,
+          dp: Array | float = 0.0) -> tuple[Array, Array]:
+    """Vane force of both ducts (3,) [N, body] and their moment (3,) [N m] about the CG for
+    deflection ``delta`` [rad] (the same in both ducts), collective ratio ``r``, the pitch
+    differential's share ``dp`` (the front duct's exit flow ∝ r + dp, the rear's ∝ r − dp)
+    and the exit's lateral air velocity ``v_exit`` [m/s]. With unequal exit flows the two
+    vane sets push unequally: a yaw moment x_d (F_y,front − F_y,rear)."""
+    dp = jnp.asarray(dp, dtype=float)
+    Ff = vane_force(params, delta, v_exit, wm.We0 * (r + dp))
+    Fr = vane_force(params, delta, v_exit, wm.We0 * (r - dp))
+    xf, xr, zv = params.duct.x[0], params.duct.x[1], params.vane.z
+    M = jnp.stack([-zv * (Ff[1] + Fr[1]), -(xf * Ff[2] + xr * Fr[2]),
+                   xf * Ff[1] + xr * Fr[1]])
+    return Ff + Fr, M
+
+
+def _dp(wm: WrenchModel, u_pit: Array) -> Array:
+    """The pitch differential as a share of the trim collective's rotor speed."""
+    return u_pit * wm.omega_pit / (wm.omega_alt * wm.ub0[0])
 
 
 def model_wrench(params: Params, wm: WrenchModel, ub: Array, v_exit: Array | float = 0.0
@@ -111,17 +127,10 @@ def model_wrench(params: Params, wm: WrenchModel, ub: Array, v_exit: Array | flo
     without the airspeed-dependent aerodynamics (those are the disturbance observer's)."""
     r = ub[0] / wm.ub0[0]
     Fz = wm.Fz0 * (r * r + wm.kp * ub[2] ** 2 + wm.ky * ub[3] ** 2)
-    Fv, Mx = vanes(params, wm, -wm.delta_rol * ub[1], r, jnp.asarray(v_exit, dtype=float))
-    return jnp.stack([Fv[0], Fv[1], Fz + Fv[2], Mx, wm.Gp * r * ub[2], wm.Gy * r * ub[3]])
-
-
-class Allocation(NamedTuple):
-    """Result of :func:`allocate`."""
-
-    ub: Array  # (4,) command
-    wrench: Array  # (6,) the model's wrench of that command
-    short: Array  # (4,) required − achieved on [F_z, M_x, M_y, M_z] (0 where met)
-    window: Array  # (2,) vane deflection window [rad] (stall-aware)
+    Fv, Mv = vanes(params, wm, -wm.delta_rol * ub[1], r, jnp.asarray(v_exit, dtype=float),
+                   _dp(wm, ub[2]))
+    return jnp.stack([Fv[0], Fv[1], Fz + Fv[2], Mv[0], wm.Gp * r * ub[2] + Mv[1],
+                      wm.Gy * r * ub[3] + Mv[2]])
 
 
 class VaneWindow(NamedTuple):
@@ -134,18 +143,70 @@ class VaneWindow(NamedTuple):
     r: Array  # -, collective ratio the window was evaluated at
 
 
-def vane_window(params: Params, wm: WrenchModel, Fz_req: Array, v_exit: Array | float = 0.0
-                ) -> VaneWindow:
+class Allocation(NamedTuple):
+    """Result of :func:`allocate`."""
+
+    ub: Array  # (4,) command
+    wrench: Array  # (6,) the model's wrench of that command
+    short: Array  # (4,) required − achieved on [F_z, M_x, M_y, M_z] (0 where met)
+    window: VaneWindow  # the unstalled window of the vanes' final solve
+
+
+def _collective(wm: WrenchModel, fz_rot: Array, M_req: Array) -> Array:
+    """Collective ratio r for the rotors' share ``fz_rot`` [N] of the thrust with the pitch
+    and yaw differentials of ``M_req`` (3,) taking theirs: r² + A/r² = fz/F_z0 (closed
+    form; module docstring's thrust law with u_pit = M_y/(G_p r), u_yaw = M_z/(G_y r))."""
+    A = wm.kp * (M_req[1] / wm.Gp) ** 2 + wm.ky * (M_req[2] / wm.Gy) ** 2
+    c = jnp.maximum(fz_rot / wm.Fz0, 1e-3)
+    return jnp.sqrt(0.5 * (c + jnp.sqrt(jnp.maximum(c * c - 4.0 * A, 0.0))))
+
+
+def _window_at(params: Params, wm: WrenchModel, r: Array, dp: Array, v_exit: Array
+               ) -> VaneWindow:
+    """The unstalled window at collective ratio ``r`` and pitch differential share ``dp``:
+    both ducts' vanes inside ±α_lim (the duct with the weaker exit flow, r − |dp|, sees the
+    larger flow angle α_e and bounds the window). Where the two flow angles differ by more
+    than 2 α_lim (a pitch differential far beyond the envelope) no deflection keeps both
+    unstalled: the window closes on the one that stalls them least, −(α_e,f + α_e,r)/2."""
+    a_f, a_r = (jnp.arctan2(v_exit, wm.We0 * jnp.maximum(rr, 0.05)) for rr in (r + dp, r - dp))
+    lo = jnp.maximum(-wm.alpha_lim - jnp.minimum(a_f, a_r), -wm.delta_max)
+    hi = jnp.minimum(wm.alpha_lim - jnp.maximum(a_f, a_r), wm.delta_max)
+    mid = jnp.clip(-0.5 * (a_f + a_r), -wm.delta_max, wm.delta_max)
+    lo, hi = jnp.where(lo > hi, mid, lo), jnp.where(lo > hi, mid, hi)
+    return VaneWindow(lo, hi, vanes(params, wm, hi, r, v_exit, dp)[1][0],
+                      vanes(params, wm, lo, r, v_exit, dp)[1][0], r)
+
+
+def vane_window(params: Params, wm: WrenchModel, Fz_req: Array, v_exit: Array | float = 0.0,
+                M_req: Array | None = None) -> VaneWindow:
     """Deflections that keep the vanes' angle of attack inside ±α_lim (module docstring)
-    for the exit flow of the collective that gives ``Fz_req`` [N], and the roll moment range
-    they span."""
+    for the exit flow of the collective that gives ``Fz_req`` [N] (with the differentials of
+    ``M_req`` (3,) [N m]), and the roll moment range they span."""
     v_exit = jnp.asarray(v_exit, dtype=float)
-    r = jnp.sqrt(jnp.maximum(Fz_req / wm.Fz0, 0.05))
-    alpha_e = jnp.arctan2(v_exit, wm.We0 * r)
-    lo = jnp.maximum(-wm.alpha_lim - alpha_e, -wm.delta_max)
-    hi = jnp.minimum(wm.alpha_lim - alpha_e, wm.delta_max)
-    return VaneWindow(lo, hi, vanes(params, wm, hi, r, v_exit)[1],
-                      vanes(params, wm, lo, r, v_exit)[1], r)
+    M_req = jnp.zeros(3) if M_req is None else jnp.asarray(M_req, dtype=float)
+    fv0 = vanes(params, wm, jnp.asarray(0.0), jnp.sqrt(jnp.maximum(Fz_req / wm.Fz0, 0.05)),
+                v_exit)[0][2]
+    r = _collective(wm, Fz_req - fv0, M_req)
+    return _window_at(params, wm, r, _dp(wm, M_req[1] / (wm.Gp * r)), v_exit)
+
+
+def _solve_vanes(params: Params, wm: WrenchModel, win: VaneWindow, dp: Array, v_exit: Array,
+                 M_x: Array, d0: Array | None, newton: int) -> Array:
+    """Deflection [rad] inside ``win`` whose roll moment is ``M_x`` [N m] clipped to the
+    window's range (Newton's method on the monotone branch, from ``d0`` or a secant guess)."""
+    def mx(d):
+        return vanes(params, wm, d, win.r, v_exit, dp)[1][0]
+
+    target = jnp.clip(M_x, win.m_lo, win.m_hi)  # the moment decreases with δ
+    # secant slope of the window (< 0; a window closed to one point has no secant: any
+    # negative slope will do, the clip holds δ there)
+    slope0 = jnp.minimum((win.m_lo - win.m_hi) / jnp.maximum(win.hi - win.lo, 1e-9), -1e-6)
+    d = jnp.clip((target - mx(0.0)) / slope0 if d0 is None else d0, win.lo, win.hi)
+    for _ in range(newton):
+        m, dm = jax.jvp(mx, (d,), (jnp.ones_like(d),))
+        dm = jnp.minimum(dm, 0.2 * slope0)  # keep the step's sign (monotone branch)
+        d = jnp.clip(d - (m - target) / dm, win.lo, win.hi)
+    return d
 
 
 def allocate(params: Params, wm: WrenchModel, Fz_req: Array, M_req: Array,
@@ -155,45 +216,35 @@ def allocate(params: Params, wm: WrenchModel, Fz_req: Array, M_req: Array,
     pitch > yaw)."""
     v_exit = jnp.asarray(v_exit, dtype=float)
     u0 = wm.ub0[0]
-    # --- vanes: roll moment inside the unstalled window, at the collective of the request
-    win = vane_window(params, wm, Fz_req, v_exit)
-    lo, hi, r_est = win.lo, win.hi, win.r
-
-    def mx(d):
-        return vanes(params, wm, d, r_est, v_exit)[1]
-
-    m_lo, m_hi = win.m_lo, win.m_hi  # the moment decreases with δ
-    target = jnp.clip(M_req[0], m_lo, m_hi)
-    slope0 = (m_lo - m_hi) / (hi - lo)
-    d = jnp.clip((target - mx(0.0)) / slope0, lo, hi)
-    for _ in range(newton):
-        m, dm = jax.jvp(mx, (d,), (jnp.ones_like(d),))
-        dm = jnp.minimum(dm, 0.2 * slope0)  # keep the step's sign (monotone branch)
-        d = jnp.clip(d - (m - target) / dm, lo, hi)
-    Fv, _ = vanes(params, wm, d, r_est, v_exit)
-    u_rol = -d / wm.delta_rol
-    # --- rotors: collective from the thrust (with the differentials' share), then pitch, yaw
+    # --- vanes, first pass: roll moment inside the unstalled window at the collective of
+    # the request (their drag and moments enter the rotors' share)
+    win = vane_window(params, wm, Fz_req, v_exit, M_req)
+    dp = _dp(wm, M_req[1] / (wm.Gp * win.r))
+    d = _solve_vanes(params, wm, win, dp, v_exit, M_req[0], None, newton)
+    Fv, Mv = vanes(params, wm, d, win.r, v_exit, dp)
+    # --- rotors: collective from the thrust (the vanes' drag and the differentials' share
+    # taken off), then pitch, then yaw, inside the speed range
     om_a_max = wm.omega_max / wm.omega_alt
     om_a_min = wm.omega_min / wm.omega_alt
-    fz_rot = Fz_req - Fv[2]
-    # r² + (A/r²) = fz/F_z0 with A from the moments' differentials (closed form)
-    A = wm.kp * (M_req[1] / wm.Gp) ** 2 + wm.ky * (M_req[2] / wm.Gy) ** 2
-    c = jnp.maximum(fz_rot / wm.Fz0, 1e-3)
-    disc = jnp.maximum(c * c - 4.0 * A, 0.0)
-    r2 = 0.5 * (c + jnp.sqrt(disc))
-    u_alt = jnp.clip(jnp.sqrt(r2) * u0, om_a_min, om_a_max)
+    u_alt = jnp.clip(_collective(wm, Fz_req - Fv[2], M_req - Mv) * u0, om_a_min, om_a_max)
     r = u_alt / u0
-    # pitch within the headroom of the collective
     head = jnp.maximum(jnp.minimum(wm.omega_max - wm.omega_alt * u_alt,
                                    wm.omega_alt * u_alt - wm.omega_min), 0.0)
     p_max = head / wm.omega_pit
-    u_pit = jnp.clip(M_req[1] / (wm.Gp * r), -p_max, p_max)
+    u_pit = jnp.clip((M_req[1] - Mv[1]) / (wm.Gp * r), -p_max, p_max)
     y_max = jnp.maximum(head - wm.omega_pit * jnp.abs(u_pit), 0.0) / wm.omega_yaw
-    u_yaw = jnp.clip(M_req[2] / (wm.Gy * r), -y_max, y_max)
+    u_yaw = jnp.clip((M_req[2] - Mv[2]) / (wm.Gy * r), -y_max, y_max)
+    # --- vanes, final pass: the window and the roll moment at the exit flows of the rotor
+    # command itself (so the stall bound holds for the flow the vanes will see; the small
+    # change of their drag from the first pass is left to the shortfall and the observer)
+    dp = _dp(wm, u_pit)
+    win = _window_at(params, wm, r, dp, v_exit)
+    d = _solve_vanes(params, wm, win, dp, v_exit, M_req[0], d, 3)
+    u_rol = -d / wm.delta_rol
     ub = jnp.stack([u_alt, u_rol, u_pit, u_yaw])
     W = model_wrench(params, wm, ub, v_exit)
     short = jnp.stack([Fz_req - W[2], M_req[0] - W[3], M_req[1] - W[4], M_req[2] - W[5]])
-    return Allocation(ub, W, short, jnp.stack([lo, hi]))
+    return Allocation(ub, W, short, win)
 
 
 def vane_moment_curve(params: Params, delta_deg: np.ndarray, v_exit: float = 0.0,
@@ -204,7 +255,7 @@ def vane_moment_curve(params: Params, delta_deg: np.ndarray, v_exit: float = 0.0
         We = float(_trim_exit_flow(params)[0])
     d = jnp.radians(jnp.asarray(delta_deg, dtype=float))
     F = jax.vmap(lambda dd: 2.0 * vane_force(params, dd, jnp.asarray(v_exit), jnp.asarray(We))
-                 )(d)
+                 )(d)  # equal exit flows: both ducts alike
     return -float(params.vane.z) * np.asarray(F[:, 1])
 
 

@@ -234,7 +234,7 @@ def design_wbc(params: Params | None = None, *, gains: WbcGains | None = None,
     lat_total = float((Fy(h) - Fy(-h)) / (2 * h))
     lat = lat_total - float((Fy_vanes(h) - Fy_vanes(-h)) / (2 * h))
     # governor: the vanes' roll moment at the window's edge (hover, no wind), × the margin
-    _, m_edge = al.vanes(params, wm, -wm.alpha_lim, jnp.asarray(1.0), jnp.asarray(0.0))
+    m_edge = al.vanes(params, wm, -wm.alpha_lim, jnp.asarray(1.0), jnp.asarray(0.0))[1][0]
     limit = float(gains.governor_margin * abs(float(m_edge)))
     phi, gam = _reference_models(gains.ref_omega, ts)
     ep = est.estimator_params(params, ts)
@@ -491,7 +491,8 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     d_prev = -wp.wm.delta_rol * state.u_prev[1]
 
     def lat_residual(v):
-        return (wp.lateral_drag * v + al.vanes(m, wp.wm, d_prev, r_prev, -wp.wm.kappa * v)[0][1]
+        return (wp.lateral_drag * v + al.vanes(m, wp.wm, d_prev, r_prev, -wp.wm.kappa * v,
+                                                al._dp(wp.wm, state.u_prev[2]))[0][1]
                 - W_meas[1])
 
     v_air = state.v_air
@@ -578,9 +579,9 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     # brake with the authority the vanes have left after the feedforward, rate → ω̇; heading
     # PID → ψ̈
     Mm = mb.mass_matrix(m, q, payload)
-    win = al.vane_window(m, wp.wm, W1[2] - d_hat[2], v_exit)
-    i_xx = Mm[3, 3]
     M_base = W1e[3:6] - d_hat[3:6]  # what the moments must be for ω̇ = 0
+    win = al.vane_window(m, wp.wm, W1[2] - d_hat[2], v_exit, M_base)
+    i_xx = Mm[3, 3]
     a_lo = jnp.minimum((win.m_lo - M_base[0]) / i_xx, -0.2)  # roll accel range left [rad/s²]
     a_hi = jnp.maximum((win.m_hi - M_base[0]) / i_xx, 0.2)
     e_att = _wrap(att_des - att)
