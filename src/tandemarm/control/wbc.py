@@ -5,8 +5,8 @@ model and has no integral action; on the nonlinear plant it leaves the gripper 0
 (docs/simulation.md). This controller is built the way aerial manipulators are flown in the
 field (docs/wbc.md has the derivations and the measured results):
 
-1. **Estimation** (:mod:`tandemarm.control.estimator`): IMU-aided Kalman filters; the
-   controller runs on estimates, never on the raw 1 cm position fixes.
+1. **Estimation** (:mod:`tandemarm.control.estimator`): an IMU-aided error-state Kalman
+   filter; the controller runs on estimates, never on the raw 1 cm position fixes.
 2. **Reference model**: each axis' command (x, y, z, ψ) passes a critically damped
    third-order model (ω_r per axis), whose position, velocity and acceleration are the
    trajectory the loops track (no overshoot by construction, exact feedforward).
@@ -27,8 +27,11 @@ field (docs/wbc.md has the derivations and the measured results):
    back closes a loop of gain ≈ 1.8 through the non-minimum-phase vane force) gives the
    thrust direction, hence the desired roll and pitch (bounded by ``roll_max``,
    ``pitch_max``).
-7. **Attitude PD** on the Euler angles (with the desired angles' rate as feedforward) →
-   ω̇_des.
+7. **Attitude**: the angle error → a rate command by a square-root controller that can
+   always brake with the roll authority the vanes have left after the feedforward (with the
+   desired angles' rate from the references' jerk as feedforward), the rate error → ω̇_des.
+   The moments use the acceleration the vehicle will have: in the body's x and y a blend
+   (``lateral_accel_share``) of the measured one and v̇_des.
 8. **Stall-aware allocation** (:mod:`tandemarm.control.allocation`): rotors by the exact
    hover thrust law, vanes inside the unstalled window of their polar.
 9. **Gripper in the earth frame**: in task mode the arm's joint reference is the inverse

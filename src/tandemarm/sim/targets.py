@@ -44,6 +44,10 @@ TARGETS = (
     Target("3.2 rms", "3.2", "3.2 gripper error, RMS", 0.006, "m"),
     Target("3.3 max", "3.3", "3.3 light turbulence gripper error, max", 0.10, "m"),
     Target("3.3 rms", "3.3", "3.3 gripper error, RMS", 0.03, "m"),
+    Target("3.3 moderate max", "3.3 moderate", "3.3 moderate turbulence, max (reported)",
+           math.inf, "m"),
+    Target("3.3 moderate rms", "3.3 moderate", "3.3 moderate turbulence, RMS (reported)",
+           math.inf, "m"),
     Target("2 x", "2", "2 RMSE x", 0.02, "m"),
     Target("2 y", "2", "2 RMSE y", 0.08, "m"),
     Target("2 z", "2", "2 RMSE z", 0.02, "m"),
@@ -90,7 +94,7 @@ def target_values(metrics: Mapping[str, Mapping[str, Any]], controller: str
         lab = next(iter(m["runs"]))
         return _get(m, "runs", lab, controller, *keys)
 
-    for name in ("3.1", "3.2", "3.3"):
+    for name in ("3.1", "3.2", "3.3", "3.3 moderate"):
         e = run(name, "ee_error")
         if e:
             out[f"{name} max"] = float(e["max_norm_m"])
@@ -210,7 +214,8 @@ def run_targets(seeds: Sequence[int], controllers: Sequence[str], params=None, *
                 names: Sequence[str] | None = None, corners: bool = False,
                 corner_seed: int = 0, corner_controllers: Sequence[str] = ("wbc",),
                 progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Fly every scenario with sensor noise for each seed, and optionally every corner of
+    """Fly every scenario with sensor noise for each seed (3.3 also in moderate turbulence,
+    reported without a bound), and optionally every corner of
     :data:`CORNERS` (seed ``corner_seed``, ``corner_controllers``, each vehicle starting from
     its own hover trim, the controllers designed on the nominal model).
 
@@ -238,6 +243,10 @@ def run_targets(seeds: Sequence[int], controllers: Sequence[str], params=None, *
         res = run_scenarios(names, params, controllers=controllers, seed=int(seed),
                             noise=True, designs=designs)
         metrics[int(seed)] = {n: r.metrics for n, r in res.items()}
+        if "3.3" in names:  # moderate turbulence: flown and reported (issue 13)
+            mod = run_scenarios(["3.3"], params, controllers=controllers, seed=int(seed),
+                                noise=True, designs=designs, gust="moderate")
+            metrics[int(seed)]["3.3 moderate"] = mod["3.3"].metrics
         for c in controllers:
             per_seed[c].append(target_values(metrics[int(seed)], c))
         say(f"seed {seed}: {k + 1}/{len(seeds)} done in {time.perf_counter() - t1:.1f} s "
