@@ -314,3 +314,25 @@ def test_margins_on_the_design_model(params, design):
             gm, pm = (6.0, 45.0) if mode == "task" else (5.0, 30.0)
             assert ch["disk_gm_db"] >= gm, (mode, name, ch)
             assert ch["disk_pm_deg"] >= pm, (mode, name, ch)
+
+
+def test_targets_table_reports_median_worst_and_verdict():
+    """The targets table: per controller the median and the worst of the runs, the lost
+    runs summed, and the verdict on the median against each bound."""
+    from tandemarm.sim.targets import render_targets
+
+    rng = np.random.default_rng(4)
+    vals = {"wbc": [{"3.1 max": float(v), "lost": float(k == 2)}
+                    for k, v in enumerate(rng.uniform(0.002, 0.02, 7))],
+            "bc": [{"3.1 max": 0.5, "lost": 1.0}] * 7}
+    lines = render_targets(vals, over="corner")
+    row = next(r for r in lines if r.startswith("| 3.1 gripper error, max"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    e = [v["3.1 max"] for v in vals["wbc"]]
+    med, worst = float(np.median(e)), max(e)
+    assert cells[2] == f"{1000 * med:.1f} mm ({1000 * worst:.1f} mm)"
+    assert cells[3] == "0.500 m (0.500 m)"
+    assert cells[4] == ("yes" if med <= 0.01 else "**no**")
+    lost = next(r for r in lines if r.startswith("| runs that lost control"))
+    assert "1 in 7 corners" in lost and "7 in 7 corners" in lost
+    assert lines[-1].startswith("Median over 7 corners")

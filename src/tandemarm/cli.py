@@ -460,13 +460,16 @@ def _cmd_targets(args: argparse.Namespace) -> int:
                   + ": the worst corner of each target.", ""]
         vals = {c: [r["values"][c] for r in res["corners"]] for c in
                 res["corners"][0]["values"]}
-        lines += render_targets(vals)
+        lines += render_targets(vals, over="corner")
     md = "\n".join(lines) + "\n"
     (out / "targets.md").write_text(md)
     (out / "targets.json").write_text(json.dumps(jsonable(
         {k: v for k, v in res.items() if k != "metrics"}), indent=1))
+    # every run's metrics, so the table can be re-derived without flying again
+    (out / "targets_metrics.json").write_text(json.dumps(jsonable(res["metrics"])))
     print(md)
-    print(f"wrote {out / 'targets.md'} and {out / 'targets.json'}")
+    print(f"wrote {out / 'targets.md'}, {out / 'targets.json'} and "
+          f"{out / 'targets_metrics.json'}")
     return 0
 
 

@@ -120,6 +120,7 @@ class WbcGains:
     wind_aware: bool = True  # the vane window follows the observer's lateral airspeed
     arm_feedforward: bool = True  # the arm's motion in the whole-body RNEA (off: arm at rest)
     lateral_accel_share: float = 0.5  # measured (1) or desired (0) lateral accel. in the moments
+    lateral_accel_filtered: bool = False  # the measured share low-passed (tau_base_accel)
     observer: bool = True  # the disturbance observer's estimate is used (off: zero)
 
 
@@ -326,6 +327,7 @@ class WbcParams(NamedTuple):
     wind_aware: Array
     arm_ff: Array  # 1: the arm's motion enters the vehicle's inverse dynamics
     lat_share: Array  # weight of the measured lateral acceleration in the moments
+    lat_filt: Array  # 1: that measured acceleration low-passed (τ_base_accel)
     dob_on: Array  # 1: the disturbance observer's estimate is used
     q0: Array
     ts: float
@@ -366,6 +368,7 @@ def wbc_params(design: WbcDesign) -> WbcParams:
         gov_limit=f(design.governor_limit), gov_catch=f(g.governor_catch_up),
         wind_aware=f(1.0 if g.wind_aware else 0.0),
         arm_ff=f(1.0 if g.arm_feedforward else 0.0), lat_share=f(g.lateral_accel_share),
+        lat_filt=f(1.0 if g.lateral_accel_filtered else 0.0),
         dob_on=f(1.0 if g.observer else 0.0), q0=f(np.asarray(model.arm.q0, float)), ts=ts)
 
 
@@ -545,7 +548,8 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     # last sample stands in (docs/wbc.md: with v̇_des the arm hanging below is "accelerated"
     # sideways in a gust by a roll moment the vehicle never needs, which spends the vanes
     # and lost the vehicle in light turbulence)
-    vdot_exp = jnp.concatenate([wp.lat_share * acc[0:2] + (1.0 - wp.lat_share) * jnp.clip(
+    a_lat = wp.lat_filt * acc_f[0:2] + (1.0 - wp.lat_filt) * acc[0:2]
+    vdot_exp = jnp.concatenate([wp.lat_share * a_lat + (1.0 - wp.lat_share) * jnp.clip(
         vdot_des[0:2], -g * jnp.tan(wp.pitch_max), g * jnp.tan(wp.pitch_max)), vdot_des[2:3]])
     W1e = mb.rnea(m, q, nu_ff, jnp.concatenate([vdot_exp, jnp.zeros(3), qdd_ff]), g_b,
                   payload)

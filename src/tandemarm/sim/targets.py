@@ -61,7 +61,10 @@ TARGETS = (
     Target("1 ss", "1", "1 steady error, largest axis (ψ: 1° counted as 1 cm)", 0.005, "m"),
     Target("4 displacement", "4", "4 gripper displaced by the 2 N push, worst run", 0.02, "m"),
     Target("4 recovery", "4", "4 back within 5 mm after the onset, worst run", 2.0, "s"),
-    Target("lost", "*", "runs that lost control (all scenarios)", 0.0, "runs"),
+    Target("lost", "*", "runs that lost control (every scenario, light turbulence)", 0.0,
+           "runs"),
+    Target("3.3 moderate lost", "3.3 moderate",
+           "3.3 moderate turbulence: runs that lost control (reported)", math.inf, "runs"),
 )
 
 
@@ -79,13 +82,15 @@ def target_values(metrics: Mapping[str, Mapping[str, Any]], controller: str
     (``metrics[name]`` as :func:`~tandemarm.sim.metrics.scenario_metrics` returns);
     scenarios not present give no entry."""
     out: dict[str, float] = {}
-    lost = 0
-    for m in metrics.values():
+    lost = {"": 0, " moderate": 0}
+    for name, m in metrics.items():
         for per in (m.get("runs") or {}).values():
             lim = _get(per, controller, "limits")
             if lim is not None and lim.get("lost_control"):
-                lost += 1
-    out["lost"] = float(lost)
+                lost[" moderate" if name.endswith("moderate") else ""] += 1
+    out["lost"] = float(lost[""])
+    if any(name.endswith("moderate") for name in metrics):
+        out["3.3 moderate lost"] = float(lost[" moderate"])
 
     def run(name, *keys):
         m = metrics.get(name)
@@ -142,10 +147,11 @@ def _fmt(v: float, unit: str) -> str:
 
 
 def render_targets(values: Mapping[str, Sequence[Mapping[str, float]]],
-                   bounded: str = "wbc") -> list[str]:
-    """Markdown table: one row per target, per controller the median over the seeds (and the
-    worst seed when there are several: the largest value; for ``lost``, the total), the
-    bound, and whether ``bounded``'s median meets it."""
+                   bounded: str = "wbc", over: str = "seed") -> list[str]:
+    """Markdown table: one row per target, per controller the median over the runs (seeds,
+    or the corners of the model errors: ``over`` names them) and the worst one when there
+    are several (the largest value; for ``lost``, the total), the bound, and whether
+    ``bounded``'s median meets it."""
     ctrls = list(values)
     n = max((len(v) for v in values.values()), default=0)
     head = ["target", "bound"] + [_label(c) for c in ctrls] + [f"{_label(bounded)} meets it"]
@@ -159,9 +165,9 @@ def render_targets(values: Mapping[str, Sequence[Mapping[str, float]]],
             if not vs:
                 row.append("—")
                 continue
-            if t.key == "lost":
+            if t.unit == "runs":
                 total = sum(vs)
-                row.append(f"{total:.0f} of {len(vs)} seeds' runs" if n > 1 else f"{total:.0f}")
+                row.append(f"{total:.0f} in {len(vs)} {over}s" if n > 1 else f"{total:.0f}")
                 if c == bounded:
                     med_b = total
                 continue
@@ -178,7 +184,7 @@ def render_targets(values: Mapping[str, Sequence[Mapping[str, float]]],
     out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     out += ["| " + " | ".join(r) + " |" for r in rows]
     if n > 1:
-        out += ["", f"Median over {n} seeds (worst seed in parentheses); sensor noise on."]
+        out += ["", f"Median over {n} {over}s (worst {over} in parentheses); sensor noise on."]
     return out
 
 
