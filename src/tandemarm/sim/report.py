@@ -191,8 +191,13 @@ def _section_table3(ctx: _Ctx) -> list[str]:
     if have_both:
         ro = ratio(ours, "y")
         ac_div = ctx.div.get((label, "ac"))
+        bc_div = ctx.div.get((label, "bc"))
         if ro is None:
             verdict = "not assessable (no finite lateral RMSE)"
+        elif bc_div is not None and ac_div is None:
+            # a ratio against a run that left the envelope says nothing about the claim
+            verdict = (f"not assessable: the BC run diverged at t = {bc_div:.2f} s (AC/BC = "
+                       f"{fmt(ro, 3)} compares the AC with a lost vehicle)")
         else:
             change = (f"AC/BC = {fmt(ro, 3)}: the lateral error is "
                       + (f"reduced by {100 * (1 - ro):.1f} %" if ro < 1
