@@ -25,7 +25,7 @@ Propagation, with the IMU's specific force f_k over [t_{k−1}, t_k] resolved by
     term [a_f]× δθ is the specific force resolved by a wrong attitude: an attitude error is an
     acceleration error g δθ that persists for seconds. Two separate filters (translation,
     attitude) treat it as white noise and are overconfident: their translational NEES was
-    30 % above its χ² mean at hover (tests/test_estimator.py), this filter's is not.
+    up to 50 % above its χ² mean (tests/test_estimator.py), this filter's is not.
 Update with the position fix (σ_p), the body velocity rotated into the earth frame
     (R̂⁻ y_v = v + [R̂⁻ y_v]× δθ + noise, σ_v) and the attitude fix (Euler angles, σ_Φ:
     ΔΦ = W(Φ̂) R̂ᵀ δθ + noise); the error is then injected into the nominal state.
