@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["GAINS", "CompositeDesign", "design_cache_dir", "design_composite",
-           "l1_reference_filter", "placeholder_design", "retune_for_l1"]
+           "l1_reference_filter", "placeholder_design", "retune_for_l1", "store_design"]
 
 GAINS = ("ours", "paper")
 L1_GAMMA = 1000.0  # adaptive gain Γ, eq. (56)
@@ -125,6 +125,18 @@ def design_cache_dir() -> Path:
     base = os.environ.get("TANDEMARM_CACHE")
     root = Path(base).parent if base else Path.home() / ".cache" / "tandemarm"
     return root / "designs"
+
+
+def store_design(path: Path, text: str) -> None:
+    """Write a design's JSON to the cache atomically (a temporary file of this process,
+    renamed into place: two processes designing the same controller cannot tear it); a
+    cache that cannot be written is skipped (the design is returned all the same)."""
+    from tandemarm.sim.io import atomic_write
+
+    try:
+        atomic_write(path, lambda tmp: tmp.write_text(text))
+    except OSError:
+        pass
 
 
 def _key(params, gains: str, ts: float, n_starts: int, seed: int, extra: dict) -> str:
@@ -220,13 +232,7 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
                     np.asarray(lin.trim.ub, float), info, l1_gamma, l1_extra_order,
                     l1_extra_pole)
     if cache:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(des.to_json())
-            tmp.replace(path)
-        except OSError:
-            pass
+        store_design(path, des.to_json())
     return des
 
 
@@ -324,13 +330,7 @@ def retune_for_l1(design: CompositeDesign, *, cache: bool = True, progress=None
                              "kd": np.asarray(outer.kd, float),
                              "info": _jsonable_info(info)})
     if cache:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(des.to_json())
-            tmp.replace(path)
-        except OSError:
-            pass
+        store_design(path, des.to_json())
     return des
 
 

@@ -256,13 +256,9 @@ def design_wbc(params: Params | None = None, *, gains: WbcGains | None = None,
               "estimator_steady": {k: np.asarray(v).tolist()
                                    for k, v in est.steady_gains(ep).items()}})
     if cache:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(des.to_json())
-            tmp.replace(path)
-        except OSError:
-            pass
+        from tandemarm.control.composite import store_design
+
+        store_design(path, des.to_json())
     return des
 
 

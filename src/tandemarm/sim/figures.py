@@ -225,9 +225,9 @@ def _new_figure(w: float, h: float):
 
 
 def _save(fig, path: str | os.PathLike[str], dpi: int) -> Path:
-    from tandemarm.sim.io import _atomic_write
+    from tandemarm.sim.io import atomic_write
 
-    return _atomic_write(Path(path), lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
+    return atomic_write(Path(path), lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
 
 
 def _title(result, what: str) -> str:

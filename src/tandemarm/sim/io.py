@@ -44,6 +44,7 @@ import numpy as np
 
 __all__ = [
     "FORMAT",
+    "atomic_write",
     "column_layout",
     "jsonable",
     "load_metadata",
@@ -162,7 +163,7 @@ def jsonable(obj: Any) -> Any:
     return str(obj)
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
+def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path`` and rename it into place."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
@@ -320,11 +321,11 @@ def save_results(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) ->
     written: list[Path] = []
     for name, res in results.items():
         table, meta = _scenario_table(res)
-        p = _atomic_write(out / f"scenario_{name}.parquet",
+        p = atomic_write(out / f"scenario_{name}.parquet",
                           lambda tmp, table=table: pq.write_table(table, tmp,
                                                                   compression="zstd"))
         text = json.dumps(meta["metrics"], indent=2, allow_nan=False) + "\n"
-        j = _atomic_write(out / f"metrics_{name}.json",
+        j = atomic_write(out / f"metrics_{name}.json",
                           lambda tmp, text=text: tmp.write_text(text, encoding="utf-8"))
         written += [p, j]
     return written
