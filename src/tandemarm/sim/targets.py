@@ -148,7 +148,7 @@ def _fmt(v: float, unit: str) -> str:
 
 def render_targets(values: Mapping[str, Sequence[Mapping[str, float]]],
                    bounded: str = "wbc", over: str = "seed") -> list[str]:
-    """Markdown table: one row per target, per controller the median over the runs (seeds,
+    """Markdown table: one row per target flown, per controller the median over the runs (seeds,
     or the corners of the model errors: ``over`` names them) and the worst one when there
     are several (the largest value; for ``lost``, the total), the bound, and whether
     ``bounded``'s median meets it."""
@@ -157,6 +157,8 @@ def render_targets(values: Mapping[str, Sequence[Mapping[str, float]]],
     head = ["target", "bound"] + [_label(c) for c in ctrls] + [f"{_label(bounded)} meets it"]
     rows = []
     for t in TARGETS:
+        if not any(t.key in v for vals in values.values() for v in vals):
+            continue  # not flown here (e.g. moderate turbulence in a single run)
         row = [t.text, "—" if math.isinf(t.bound) else
                (f"{_fmt(t.bound, t.unit)}" if t.unit != "runs" else "0")]
         med_b = None
