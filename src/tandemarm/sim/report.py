@@ -28,7 +28,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PAPER_LATERAL_REDUCTION", "fmt", "render_markdown", "run_status"]
+__all__ = ["PAPER_LATERAL_REDUCTION", "fmt", "get_nested", "render_markdown", "run_status"]
 
 #: The paper's claim on Table 3: the adaptive loop reduces the lateral (y) RMSE by more
 #: than this fraction.
@@ -77,7 +77,8 @@ def fmt(v: Any, digits: int = 4) -> str:
     return s[1:] if s.startswith("-") and not s.strip("-0.") else s  # no "-0.0000"
 
 
-def _get(d: Any, *keys: Any) -> Any:
+def get_nested(d: Any, *keys: Any) -> Any:
+    """``d[k1][k2]…`` through nested mappings, or None where a key is missing."""
     for k in keys:
         if not isinstance(d, Mapping) or k not in d:
             return None
@@ -118,8 +119,8 @@ def run_status(tr: Mapping[str, Any], metrics: Mapping[str, Any] | None = None
     from tandemarm.sim.figures import divergence_time
 
     times = [divergence_time(tr)]
-    if metrics is not None and _get(metrics, "limits", "finite") is False:
-        times.append(_num(_get(metrics, "limits", "diverged_at_s")))
+    if metrics is not None and get_nested(metrics, "limits", "finite") is False:
+        times.append(_num(get_nested(metrics, "limits", "diverged_at_s")))
     times = [t for t in times if t is not None]
     return min(times) if times else None
 
@@ -142,10 +143,10 @@ class _Ctx:
         self.metrics, self.note = _metrics(res)
         self.div: dict[tuple[str, str], float | None] = {}
         for (label, c), tr in res.traj.items():
-            self.div[(label, c)] = run_status(tr, _get(self.metrics, "runs", label, c))
+            self.div[(label, c)] = run_status(tr, get_nested(self.metrics, "runs", label, c))
 
     def run(self, label: str, c: str, *keys: str) -> Any:
-        return _get(self.metrics, "runs", label, c, *keys)
+        return get_nested(self.metrics, "runs", label, c, *keys)
 
     def first_label(self) -> str | None:
         runs = self.res.scenario.runs
@@ -158,9 +159,9 @@ def _section_table3(ctx: _Ctx) -> list[str]:
     res = ctx.res
     label = ctx.first_label()
     out = ["## Scenario 2 — Table 3: RMSE under random joint motions", ""]
-    ours = _get(ctx.metrics, "table3", "ours") or {
+    ours = get_nested(ctx.metrics, "table3", "ours") or {
         c: ctx.run(label, c, "rmse") for c in res.controllers if ctx.run(label, c, "rmse")}
-    paper = _get(ctx.metrics, "table3", "paper") or PAPER_CLAIMS["table3_rmse"]
+    paper = get_nested(ctx.metrics, "table3", "paper") or PAPER_CLAIMS["table3_rmse"]
     # simulated rows: "ours" with our gains; with the printed gains say so (both simulated)
     tag = "ours" if getattr(res, "gains", "ours") == "ours" else "simulated, printed gains"
     rows = []
@@ -173,7 +174,7 @@ def _section_table3(ctx: _Ctx) -> list[str]:
             rows.append([f"{_NAME[c]} (paper)"] + [fmt(paper[c].get(k)) for k, _ in _T3_COLS])
 
     def ratio(d: Mapping[str, Any], k: str) -> float | None:
-        a, b = _num(_get(d, "ac", k)), _num(_get(d, "bc", k))
+        a, b = _num(get_nested(d, "ac", k)), _num(get_nested(d, "bc", k))
         return a / b if a is not None and b not in (None, 0.0) else None
 
     have_both = all(ours.get(c) for c in ("bc", "ac"))
@@ -217,7 +218,7 @@ def _section_steps(ctx: _Ctx) -> list[str]:
     from tandemarm.sim.scenarios import PAPER_CLAIMS, STEPS
 
     res = ctx.res
-    paper = _get(ctx.metrics, "paper_response_s") or PAPER_CLAIMS["scenario1_response_s"]
+    paper = get_nested(ctx.metrics, "paper_response_s") or PAPER_CLAIMS["scenario1_response_s"]
     ctrls = list(res.controllers)
     out = ["## Scenario 1 — step responses (Fig. 16)", "",
            "t₅%: time after the step of the last entry into ±5 % of the step; overshoot in % "
@@ -238,7 +239,7 @@ def _section_steps(ctx: _Ctx) -> list[str]:
             txt = "not within 5 %" if t5 is not None and math.isinf(t5) else fmt(t5, 2)
             row.append(txt + _flag(ctx.div.get((label, c))))
         for c in ("bc", "ac"):
-            p = _num(_get(paper, c, ax))
+            p = _num(get_nested(paper, c, ax))
             approx = "≈ " if c == "ac" and ax in ("z", "psi") else ""
             row.append("—" if p is None else f"{approx}{p:.1f}")
         for c in ctrls:
@@ -268,8 +269,8 @@ def _section_ee(ctx: _Ctx) -> list[str]:
         if not e:
             continue
         rows.append([_NAME[c] + _flag(ctx.div.get((label, c)))]
-                    + [fmt(_get(e, "rms_m", a)) for a in "xyz"]
-                    + [fmt(_get(e, "max_abs_m", a)) for a in "xyz"]
+                    + [fmt(get_nested(e, "rms_m", a)) for a in "xyz"]
+                    + [fmt(get_nested(e, "max_abs_m", a)) for a in "xyz"]
                     + [fmt(e.get("max_norm_m")), fmt(e.get("rms_norm_m"))])
     if not rows:
         return [*out, "No end-effector error recorded.", ""]
@@ -290,7 +291,7 @@ def _section_ee(ctx: _Ctx) -> list[str]:
         out.append("Paper: larger fluctuations in all three directions; the AC \"can still "
                    "basically achieve the tracking\" (no number given).")
     if claim and e_ac:
-        worst = max((_num(_get(e_ac, "max_abs_m", a)) or 0.0) for a in "xyz")
+        worst = max((_num(get_nested(e_ac, "max_abs_m", a)) or 0.0) for a in "xyz")
         td = ctx.div.get((label, "ac"))
         within = worst <= claim and td is None
         out.append(f"Ours (AC): largest per-axis error {fmt(worst)} m, "
@@ -305,7 +306,7 @@ def _section_push(ctx: _Ctx) -> list[str]:
     res = ctx.res
     info = res.scenario.info
     first = ctx.run(ctx.first_label(), res.controllers[0], "push")
-    band_mm = 1000 * (_num(_get(first, "band_m")) or 0.005)
+    band_mm = 1000 * (_num(get_nested(first, "band_m")) or 0.005)
     out = [f"## Scenario {res.scenario.name} — {res.scenario.title} (ours)", "",
            f"A {fmt(info.get('force_N'), 1)} N force on the gripper from t = "
            f"{fmt(info.get('push_on_s'), 1)} s to {fmt(info.get('push_off_s'), 1)} s; "

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from tandemarm.sim.report import get_nested
+
 __all__ = ["CORNERS", "TARGETS", "Target", "corner_params", "render_targets", "run_targets",
            "target_values"]
 
@@ -68,14 +70,6 @@ TARGETS = (
 )
 
 
-def _get(d: Any, *keys: Any) -> Any:
-    for k in keys:
-        if not isinstance(d, Mapping) or k not in d:
-            return None
-        d = d[k]
-    return d
-
-
 def target_values(metrics: Mapping[str, Mapping[str, Any]], controller: str
                   ) -> dict[str, float]:
     """The figures of :data:`TARGETS` for ``controller`` from one run of the scenarios
@@ -85,7 +79,7 @@ def target_values(metrics: Mapping[str, Mapping[str, Any]], controller: str
     lost = {"": 0, " moderate": 0}
     for name, m in metrics.items():
         for per in (m.get("runs") or {}).values():
-            lim = _get(per, controller, "limits")
+            lim = get_nested(per, controller, "limits")
             if lim is not None and lim.get("lost_control"):
                 lost[" moderate" if name.endswith("moderate") else ""] += 1
     out["lost"] = float(lost[""])
@@ -97,7 +91,7 @@ def target_values(metrics: Mapping[str, Mapping[str, Any]], controller: str
         if m is None:
             return None
         lab = next(iter(m["runs"]))
-        return _get(m, "runs", lab, controller, *keys)
+        return get_nested(m, "runs", lab, controller, *keys)
 
     for name in ("3.1", "3.2", "3.3", "3.3 moderate"):
         e = run(name, "ee_error")
@@ -113,7 +107,7 @@ def target_values(metrics: Mapping[str, Mapping[str, Any]], controller: str
     if m1:
         over, ss = [], []
         for ax in ("x", "y", "z", "psi"):
-            st = _get(m1, "runs", f"{ax} step", controller, "step")
+            st = get_nested(m1, "runs", f"{ax} step", controller, "step")
             if st is None:
                 continue
             out[f"1 {ax}"] = float(st["response_time_5pct_s"])
@@ -124,7 +118,7 @@ def target_values(metrics: Mapping[str, Mapping[str, Any]], controller: str
             out["1 overshoot"], out["1 ss"] = max(over), max(ss)
     m4 = metrics.get("4")
     if m4:
-        push = [_get(per, controller, "push") for per in m4["runs"].values()]
+        push = [get_nested(per, controller, "push") for per in m4["runs"].values()]
         push = [p for p in push if p]
         if push:
             out["4 displacement"] = max(float(p["max_displacement_m"]) for p in push)
