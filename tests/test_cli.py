@@ -66,3 +66,23 @@ def test_design_writes_a_controller_that_meets_what_it_reports(tmp_path, capsys)
 def test_reproduce_rejects_zero_jobs(tmp_path):
     with pytest.raises(SystemExit, match="--jobs 0: must be 1 or more"):
         main(["reproduce", "--jobs", "0", "--out", str(tmp_path)])
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["targets", "--seeds", "x"], "expected A:B, A-B or a comma list"),
+    (["targets", "--seeds", "-1"], "all non-negative"),
+    (["targets", "--controller", "lqr"], "unknown"),
+    (["scenario", "1", "--controller", "bc,lqr"], "allowed: bc, ac"),
+])
+def test_targets_and_controller_arguments_are_clear_errors(argv, match):
+    with pytest.raises(SystemExit, match=match):
+        main(argv)
+
+
+def test_outputs_of_the_wrong_kind_are_refused_before_the_work(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("")
+    with pytest.raises(SystemExit, match="is a file; give a directory"):
+        main(["targets", "--out", str(f)])
+    with pytest.raises(SystemExit, match="is a directory; give a file name"):
+        main(["design-wbc", "--out", str(tmp_path)])

@@ -263,11 +263,14 @@ def _cmd_design_wbc(args: argparse.Namespace) -> int:
     from tandemarm.sim.io import jsonable
     from tandemarm.sim.wbc_analysis import linear_loop, margins
 
+    out = Path(args.out)
+    if out.is_dir():  # before minutes of work, not after
+        raise SystemExit(f"tandemarm design-wbc: --out {out}: is a directory; give a file "
+                         "name (default out/controller_wbc.json)")
     params = load_params(args.config)
     t0 = time.perf_counter()
     print("designing tandemarm's whole-body controller ...", flush=True)
     des = design_wbc(params, progress=lambda s: print(f"  {s}", flush=True))
-    out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     res = {"design": json.loads(des.to_json()), "margins": []}
     models = ("central", "jacobian") if args.both_models else ("central",)
@@ -442,6 +445,9 @@ def _cmd_targets(args: argparse.Namespace) -> int:
     seeds = _seeds(args.seeds)
     controllers = _controllers(args.controller, "targets")
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise SystemExit(f"tandemarm targets: --out {out}: is a file; give a directory "
+                         "(default out/targets)")
     out.mkdir(parents=True, exist_ok=True)
     params = load_params(args.config)
     t0 = time.perf_counter()
