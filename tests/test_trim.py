@@ -193,3 +193,77 @@ def test_trim_beyond_vane_travel_is_flagged(q, m):
 def test_payload_out_of_range_raises(m):
     with pytest.raises(TrimError, match=r"payload .* outside \[0, 0.5\] kg"):
         hover_trim(P, None, m)
+
+
+# ---------------------------------------------------------------- hover in a steady wind
+
+
+@slow
+def test_side_wind_trim_tilts_by_the_lateral_force_derivative():
+    """In a small steady side wind v the trim rolls into it by tan φ = F_y'·v / W, with F_y'
+    the plant's lateral force per airspeed by central differences at hover (an independent
+    path: the aerodynamics directly, no trim), to the small-angle error."""
+    import jax.numpy as jnp
+
+    from tandemarm.model.plant import Env, aero_wrench, mixer
+
+    tr0 = hover_trim(P)
+    om, de = mixer(P, jnp.asarray(tr0.ub))
+
+    def fy(vy):
+        x = jnp.asarray(tr0.x).at[7].set(vy)  # vehicle moving at vy in still air
+        return float(aero_wrench(P, x, om, de, Env(jnp.zeros(3), jnp.asarray(0.0))).wrench[1])
+
+    h = 0.05
+    dfy = (fy(h) - fy(-h)) / (2 * h)  # N/(m/s), body y force per vehicle speed
+    W = (P.vehicle.mass + np.sum(P.arm.link_mass)) * P.env.g
+    for v in (0.25, 0.5):
+        tr = hover_trim(P, wind=np.array([0.0, v, 0.0]))
+        # a wind towards +y is the vehicle moving at −v through the air: a force −F_y'·v
+        # (F_y' < 0, so along +y), balanced by the thrust tilted with φ < 0
+        expect = -np.degrees(np.arctan(-dfy * v / W))
+        assert np.degrees(tr.x[3]) == pytest.approx(expect, rel=0.03), (v, tr.x[3], expect)
+        assert abs(tr.x[4]) < 1e-9
+
+
+@slow
+def test_head_wind_trim_needs_no_vanes():
+    """A wind along x is met by pitch (the rotors' differential): by the vehicle's lateral
+    symmetry the trim has no roll and no vane deflection (the arm hangs in the y–z plane)."""
+    tr = hover_trim(P, wind=np.array([3.0, 0.0, 0.0]))
+    assert abs(tr.x[3]) < 1e-9 and np.max(np.abs(tr.delta)) < 1e-9
+    assert np.degrees(tr.x[4]) > 3.0  # nose up into the wind
+    tr0 = hover_trim(P, wind=np.zeros(3))
+    np.testing.assert_allclose(tr0.u, hover_trim(P).u, atol=1e-12)
+
+
+@slow
+def test_steady_wind_limits_are_the_edge_of_the_unstalled_trim():
+    """audit.steady_wind_limits' side limit at rest: the trim just below it keeps the vanes
+    inside the window, the trim just above it does not (or has none); the arm held out to
+    +y lowers the +y limit and raises the −y one (its moment adds to one side's)."""
+    import math
+
+    from tandemarm.audit import steady_wind_limits
+    from tandemarm.control.allocation import stall_angle
+
+    out = steady_wind_limits(P, v_max=8.0, resolution=0.05)
+    window = math.degrees(stall_angle(P)) - 1.0
+    rest, side = out["postures"]
+    v = rest["side_pos"]["wind_m_s"]
+    assert 1.0 < v < 8.0
+    below = hover_trim(P, np.radians(rest["q_deg"]),
+                       wind=np.array([0.0, v, 0.0]))
+    assert np.degrees(np.abs(below.delta)).max() <= window and not below.limits
+    try:
+        above = hover_trim(P, np.radians(rest["q_deg"]), wind=np.array([0.0, v + 0.1, 0.0]))
+        assert np.degrees(np.abs(above.delta)).max() > window or above.limits
+    except TrimError:
+        pass
+    assert rest["side_neg"]["wind_m_s"] == pytest.approx(v, abs=0.06)  # symmetric at rest
+    assert side["gripper_y_m"] > 0.15
+    assert side["side_pos"]["wind_m_s"] < v < side["side_neg"]["wind_m_s"]
+    assert rest["head"]["wind_m_s"] > v
+    g = out["gusts"]["light"]
+    assert g["sigma_v_m_s"] > 0 and 0 < g["share_beyond"]["rest"] < g["share_beyond"][
+        "3.x gripper out"] < 1

@@ -9,7 +9,9 @@ Three parts, each a pure function returning plain data (the CLI renders them):
 * :func:`calibrate.compare_with_published` — our hover Jacobian next to eq. (19);
 * :func:`calibrate.calibrate` — the grey-box fit of the open parameters;
 * :func:`roll_authority` — the vanes' roll moment against deflection and side wind, and the
-  arm's static roll moment over Table 2's joint ranges (docs/paper-audit.md C6).
+  arm's static roll moment over Table 2's joint ranges (docs/paper-audit.md C6);
+* :func:`steady_wind_limits` — the largest steady side and head wind the vehicle can hover
+  in with its vanes unstalled (docs/wbc.md, scenario 3.3).
 
 docs/paper-audit.md is kept by hand; every number it quotes under "tandemarm audit" is
 recomputed here.
@@ -22,7 +24,8 @@ import numpy as np
 from tandemarm import published
 from tandemarm.control.analysis import hinf_norm, loop_margins, spectral_abscissa
 
-__all__ = ["VARIANTS", "printed_controller_checks", "render_markdown", "roll_authority"]
+__all__ = ["VARIANTS", "printed_controller_checks", "render_markdown", "roll_authority",
+           "steady_wind_limits"]
 
 VARIANTS = ("printed", "swap_columns_13", "swap_rows_13")
 
@@ -157,7 +160,75 @@ def roll_authority(params, *, grid: int = 41, samples: int = 20000, seed: int = 
     out["scenario2_range_beyond_peak"] = float(np.mean(ms > out["peak_Nm"]))
     out["scenario2_range_beyond_governor"] = float(np.mean(ms > gov_lim))
     out["governor_limit_Nm"] = gov_lim
+    out["steady_wind"] = steady_wind_limits(params)
     return out
+
+
+def steady_wind_limits(params, *, v_max: float = 10.0, resolution: float = 0.05,
+                       margin_deg: float = 1.0) -> dict:
+    """The largest steady wind the vehicle can hover in, holding its place, at heading 0.
+
+    For a wind towards +y, −y (side) and +x (head), the largest speed [m/s] at which the hover
+    trim in that wind (:func:`tandemarm.trim.hover_trim` with ``wind``: tilt, rotors and vanes
+    balancing the wind's force and moments) exists with every vane inside the unstalled
+    window (``margin_deg`` below the polar's lift peak, as the whole-body controller's
+    allocation) and every actuator within its limits; found by bisection to ``resolution``
+    over [0, ``v_max``] (the sweep was monotone). Two postures: the rest posture (arm below)
+    and the one of scenario 3.x's gripper path that holds the gripper farthest out to the
+    side. With them, the light and moderate Dryden gusts of scenario 3.3: σ_v at the
+    scenario's height and the share of time a Gaussian side gust (zero mean, σ_v) is beyond
+    the posture's limit on either side.
+    """
+    import math
+
+    from tandemarm.control import allocation as al
+    from tandemarm.env.wind import dryden_scales
+    from tandemarm.model import multibody as mb
+    from tandemarm.sim.scenarios import GUST_ALTITUDE, _ee_path
+    from tandemarm.trim import TrimError, hover_trim
+
+    window = math.degrees(al.stall_angle(params)) - margin_deg
+    path, q_path = _ee_path(params, 2500, 0.01)
+    k = int(np.argmax(np.abs(path[:, 1])))
+    postures = {"rest": np.asarray(params.arm.q0, float), "3.x gripper out": q_path[k, 0:3]}
+
+    def holds(q, w) -> tuple[bool, float, float]:
+        try:
+            tr = hover_trim(params, q, wind=w)
+        except TrimError:
+            return False, math.nan, math.nan
+        ok = (not tr.limits) and float(np.degrees(np.abs(tr.delta)).max()) <= window
+        return ok, math.degrees(tr.x[3]), math.degrees(tr.x[4])
+
+    rows = []
+    for name, q in postures.items():
+        row = {"posture": name, "q_deg": np.degrees(q).round(1).tolist(),
+               "gripper_y_m": float(mb.end_effector(params.arm, q)[1])}
+        for label, axis, sign in (("side_pos", 1, 1.0), ("side_neg", 1, -1.0),
+                                  ("head", 0, 1.0)):
+            def wind(v, axis=axis, sign=sign):
+                w = np.zeros(3)
+                w[axis] = sign * v
+                return w
+            lo, hi = 0.0, v_max
+            if holds(q, wind(hi))[0]:
+                lo = hi
+            while hi - lo > resolution:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if holds(q, wind(mid))[0] else (lo, mid)
+            _, phi, theta = holds(q, wind(lo))
+            row[label] = {"wind_m_s": lo, "roll_deg": phi, "pitch_deg": theta,
+                          "at_search_bound": lo >= v_max}
+        rows.append(row)
+    gusts = {}
+    for sev in ("light", "moderate"):
+        sigma, _ = dryden_scales(sev, GUST_ALTITUDE)
+        sv = float(sigma[1])
+        gusts[sev] = {"sigma_v_m_s": sv, "share_beyond": {
+            r["posture"]: sum(0.5 * math.erfc(r[side]["wind_m_s"] / (sv * math.sqrt(2.0)))
+                              for side in ("side_pos", "side_neg")) for r in rows}}
+    return {"window_deg": window, "postures": rows, "gusts": gusts,
+            "gust_altitude_m": GUST_ALTITUDE}
 
 
 def _render_authority(a: dict) -> list[str]:
@@ -184,6 +255,28 @@ def _render_authority(a: dict) -> list[str]:
           f"moment than the vanes' peak; {100 * a['scenario2_range_beyond_governor']:.1f} % "
           f"more than the whole-body controller's governor limit "
           f"({a['governor_limit_Nm']:.3f} N m).", ""]
+    if "steady_wind" in a:
+        sw = a["steady_wind"]
+        L += ["Largest steady wind the vehicle hovers in, holding its place at heading 0, "
+              f"with every vane inside the unstalled window (±{sw['window_deg']:.2f}°) and "
+              "every actuator within its limits (hover trim in the wind, bisection):", "",
+              "| posture | gripper y (m) | side wind +y (m/s, roll) | side wind −y | "
+              "head wind +x (m/s, pitch) |", "|---|---|---|---|---|"]
+        for r in sw["postures"]:
+            h = r["head"]
+            head = (f"≥ {h['wind_m_s']:.2f}" if h["at_search_bound"]
+                    else f"{h['wind_m_s']:.2f}")
+            L.append(f"| {r['posture']} {r['q_deg']}° | {r['gripper_y_m']:.3f} | "
+                     f"{r['side_pos']['wind_m_s']:.2f} ({r['side_pos']['roll_deg']:+.1f}°) | "
+                     f"{r['side_neg']['wind_m_s']:.2f} ({r['side_neg']['roll_deg']:+.1f}°) | "
+                     f"{head} ({h['pitch_deg']:+.1f}°) |")
+        L.append("")
+        for sev, g in sw["gusts"].items():
+            share = ", ".join(f"{100 * v:.0f} % ({k})" for k, v in g["share_beyond"].items())
+            L.append(f"Dryden {sev} at {sw['gust_altitude_m']:g} m: σ_v = "
+                     f"{g['sigma_v_m_s']:.2f} m/s; a Gaussian side gust is beyond the limits "
+                     f"{share} of the time.")
+        L.append("")
     return L
 
 

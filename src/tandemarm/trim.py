@@ -44,17 +44,23 @@ class Trim:
     limits: tuple[str, ...]  # actuator limits the trim exceeds (empty when within all)
 
 
-@jax.jit
-def point_jacobians(params: Params, x, u, payload):
+def point_jacobians(params: Params, x, u, payload, wind=None):
     """(ẋ, aerodynamic breakdown, joint torques [N m], ∂ẋ/∂x (18, 18), ∂ẋ/∂u (18, 7)) of the
-    plant at state ``x`` and input ``u`` (joints held by their servos, "prescribed" mode, no
-    wind, grasped ``payload`` [kg]); exact forward-mode Jacobians.
+    plant at state ``x`` and input ``u`` (joints held by their servos, "prescribed" mode, a
+    steady ``wind`` (3,) [m/s, earth frame], default none, grasped ``payload`` [kg]); exact
+    forward-mode Jacobians.
 
     One compiled function serves the Newton steps of :func:`hover_trim` (whose residual
     Jacobian is a sub-block) and the hover linearisation of eqs 16–17
     (:func:`tandemarm.linearize.linearize_hover`).
     """
-    env = Env(jnp.zeros(3), payload)
+    return _point_jacobians(params, x, u, payload,
+                            jnp.zeros(3) if wind is None else jnp.asarray(wind, dtype=float))
+
+
+@jax.jit
+def _point_jacobians(params: Params, x, u, payload, wind):
+    env = Env(wind, payload)
 
     def f(xx, uu):
         out = plant_details(params, xx, uu, env, "prescribed")
@@ -102,8 +108,11 @@ def _limits(params: Params, omega: np.ndarray, delta: np.ndarray, tau: np.ndarra
 
 
 def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0, *,
-               tol: float = 1e-12, max_iter: int = 50) -> Trim:
+               tol: float = 1e-12, max_iter: int = 50, wind=None) -> Trim:
     """Hover trim for arm posture ``q`` [rad] (default: initial posture) and ``payload`` [kg].
+
+    With a steady ``wind`` (3,) [m/s, earth frame] it is the trim that holds position in that
+    wind (heading 0): the tilt and the vanes that balance the wind's force and moments.
 
     A trim that needs more than an actuator can give (rotor speed, vane angle, joint torque)
     is still returned, with the exceeded limits named in ``Trim.limits``.
@@ -127,7 +136,7 @@ def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0
     for it in range(1, max_iter + 1):  # noqa: B007 (it is reported)
         x[3], x[4] = z[4], z[5]
         u[0:4] = z[0:4]
-        xdot, aero, tau, jx, ju = point_jacobians(params, x.copy(), u.copy(), pl)
+        xdot, aero, tau, jx, ju = point_jacobians(params, x.copy(), u.copy(), pl, wind)
         # residual: body accelerations; unknowns z = [u_b, φ, θ]
         r = np.asarray(xdot)[6:12]
         J = np.hstack([np.asarray(ju)[6:12, 0:4], np.asarray(jx)[6:12, 3:5]])

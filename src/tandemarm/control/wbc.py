@@ -122,6 +122,15 @@ class WbcGains:
     lateral_accel_share: float = 0.5  # measured (1) or desired (0) lateral accel. in the moments
     lateral_accel_filtered: bool = False  # the measured share low-passed (tau_base_accel)
     observer: bool = True  # the disturbance observer's estimate is used (off: zero)
+    # heading into the wind (task mode): the heading turns the body's x axis (the strong,
+    # pitch axis) onto the axis of the observer's horizontal force, the arm's base joint keeps
+    # the gripper (docs/wbc.md, "Heading into the wind")
+    heading_into_wind: bool = False
+    heading_gain: float = 0.5  # 1/s: heading rate = gain × sin(2 × axis error) (τ = 1/2k)
+    heading_tau: float = 1.0  # s, low-pass of the force axis (doubled-angle vector)
+    heading_force_ref: float = 4.0  # N, force below which the turn slows (∝ |F|²/F_ref²)
+    heading_rate_max: float = 0.6  # rad/s
+    heading_max_deg: float = 80.0  # deg, largest heading offset (joint 1's ±90° less margin)
 
 
 @dataclass(frozen=True)
@@ -325,6 +334,12 @@ class WbcParams(NamedTuple):
     lat_share: Array  # weight of the measured lateral acceleration in the moments
     lat_filt: Array  # 1: that measured acceleration low-passed (τ_base_accel)
     dob_on: Array  # 1: the disturbance observer's estimate is used
+    hw_on: Array  # 1: heading into the wind (task mode only)
+    hw_gain: Array  # 1/s
+    a_hw: Array  # filter coefficient of the force axis
+    hw_f2: Array  # N², the force reference squared
+    hw_rate: Array  # rad/s
+    hw_max: Array  # rad
     q0: Array
     ts: float
 
@@ -365,7 +380,11 @@ def wbc_params(design: WbcDesign) -> WbcParams:
         wind_aware=f(1.0 if g.wind_aware else 0.0),
         arm_ff=f(1.0 if g.arm_feedforward else 0.0), lat_share=f(g.lateral_accel_share),
         lat_filt=f(1.0 if g.lateral_accel_filtered else 0.0),
-        dob_on=f(1.0 if g.observer else 0.0), q0=f(np.asarray(model.arm.q0, float)), ts=ts)
+        dob_on=f(1.0 if g.observer else 0.0),
+        hw_on=f(1.0 if g.heading_into_wind else 0.0), hw_gain=f(g.heading_gain),
+        a_hw=coef(g.heading_tau), hw_f2=f(g.heading_force_ref ** 2),
+        hw_rate=f(g.heading_rate_max), hw_max=f(math.radians(g.heading_max_deg)),
+        q0=f(np.asarray(model.arm.q0, float)), ts=ts)
 
 
 class WbcState(NamedTuple):
@@ -383,6 +402,8 @@ class WbcState(NamedTuple):
     qd_prev: Array  # (3,) last measured joint rates
     tau_ext: Array  # (3,) joint disturbance torque estimate [N m]
     gov: gov.GovState
+    wind_axis: Array  # (2,) [N²] low-passed doubled-angle vector of the horizontal force
+    psi_off: Array  # rad, heading offset into the wind
     started: Array
 
 
@@ -390,7 +411,8 @@ def wbc_init(wp: WbcParams) -> WbcState:
     """Zero integrals and observer; the first sample initialises the reference models."""
     z3, z4, z6 = jnp.zeros(3), jnp.zeros(4), jnp.zeros(6)
     return WbcState(jnp.zeros((4, 3)), z4, z3, z6, z6, jnp.asarray(0.0), wp.wm.ub0, z3, z6,
-                    z3, z3, gov.governor_init(), jnp.asarray(False))
+                    z3, z3, gov.governor_init(), jnp.zeros(2), jnp.asarray(0.0),
+                    jnp.asarray(False))
 
 
 def _wrap(a):
@@ -506,6 +528,27 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     W_cmd = al.model_wrench(m, wp.wm, state.u_prev, v_exit)
     d_raw = W_meas - W_cmd
     d_hat = jnp.where(started, state.d_hat + wp.a_dob * (d_raw - state.d_hat), 0.0) * wp.dob_on
+    # ---- heading into the wind (task mode): the axis of the observer's horizontal force in
+    # the earth frame as a doubled-angle vector [F_x² − F_y², 2 F_x F_y] (an axis, not a
+    # direction: nose or tail into the wind), low-passed; the heading offset turns the body's
+    # x axis onto it at k sin(2 × error), slower where the force is small, within the base
+    # joint's range around the planned path
+    f_h = (R @ d_hat[0:3])[0:2]
+    f2 = jnp.stack([f_h[0] ** 2 - f_h[1] ** 2, 2.0 * f_h[0] * f_h[1]])
+    wind_axis = jnp.where(started, state.wind_axis + wp.a_hw * (f2 - state.wind_axis), 0.0)
+    hw = wp.hw_on * (ee_mode > 0.5)
+    phi2 = 2.0 * (p_ref[3] + state.psi_off)
+    pull = ((wind_axis[1] * jnp.cos(phi2) - wind_axis[0] * jnp.sin(phi2))
+            / jnp.maximum(jnp.linalg.norm(wind_axis), wp.hw_f2))
+    hw_rate = jnp.where(hw > 0.5, wp.hw_gain * pull, -wp.hw_gain * 2.0 * state.psi_off)
+    lo_q, hi_q = jnp.asarray(m.arm.q_min)[0], jnp.asarray(m.arm.q_max)[0]
+    margin = 0.5 * (hi_q - lo_q) - wp.hw_max
+    off_lo = jnp.maximum(-wp.hw_max, q_ref[0] - hi_q + margin)
+    off_hi = jnp.minimum(wp.hw_max, q_ref[0] - lo_q - margin)
+    psi_off = jnp.clip(state.psi_off + ts * jnp.clip(hw_rate, -wp.hw_rate, wp.hw_rate),
+                       off_lo, off_hi)
+    psi_off = jnp.where(started, psi_off, 0.0)
+    p_ref = p_ref.at[3].add(psi_off)
     # ---- reference models (x, y, z, ψ): start at the first command
     cmd = p_ref.at[3].set(state.ref[3, 0] + _wrap(p_ref[3] - state.ref[3, 0]))
     ref0 = jnp.where(started, state.ref,
@@ -521,7 +564,12 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     u_i = wp.ki * state.integ
     a_cmd = rdd + wp.kd * ed + wp.kp * e + u_i
     # ---- arm: joint reference (joint or task mode), governor, computed-torque PID
-    q_task = _gripper_reference(wp, xh, acc_f, ee_ref, q_ref)
+    # (the planned joint path turned back by the heading reference's offset: joint 1 turns
+    # about z_b, so the arm keeps its earth-frame posture while the body yaws)
+    off_r = _wrap(r[3] - (p_ref[3] - psi_off))
+    q_plan = q_ref.at[0].add(-off_r).at[3].add(-rd[3]).at[6].add(-rdd[3])
+    q_plan = jnp.where(hw > 0.5, q_plan, q_ref)
+    q_task = _gripper_reference(wp, xh, acc_f, ee_ref, q_plan)
     qr = jnp.where(ee_mode > 0.5, q_task, q_ref)
     gst, qr, gov_dev = gov.governor_step(m, state.gov, wp.q0, qr, payload, wp.gov_limit,
                                          wp.gov_catch, ts)
@@ -628,8 +676,8 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     arm_wind = (jnp.abs(tau_u) > tmax) & (ea * tau_u > 0)
     arm_integ = state.arm_integ + jnp.where(arm_wind, 0.0, ts * ea)
     new = WbcState(ref, integ, arm_integ, d_hat, d_slow, v_air, alloc.ub, qdd_ach, acc_f,
-                   qd, tau_ext, gst, jnp.asarray(True))
+                   qd, tau_ext, gst, wind_axis, psi_off, jnp.asarray(True))
     return new, {"u_b": alloc.ub, "tau_cmd": tau, "gov_dev": gov_dev,
                  "alloc_short": alloc.short, "d_hat": d_hat, "att_des": att_des,
-                 "q_des": qr[0:3], "v_air": v_air,
+                 "q_des": qr[0:3], "v_air": v_air, "psi_off": psi_off,
                  "roll_budget": jnp.stack([M_req[0], win.m_lo, win.m_hi, M_base[0]])}
