@@ -73,16 +73,28 @@ def test_reproduce_rejects_zero_jobs(tmp_path):
     (["targets", "--seeds", "-1"], "all non-negative"),
     (["targets", "--controller", "lqr"], "unknown"),
     (["scenario", "1", "--controller", "bc,lqr"], "allowed: bc, ac"),
+    (["targets", "--scenarios", "3.1,9"], r"--scenarios .*unknown \['9'\]; allowed 1, 2"),
+    (["targets", "--wbc-gain", "nope=1"], "'nope=1': expected KEY=VALUE with KEY one of"),
+    (["targets", "--wbc-gain", "heading_into_wind=maybe"], "expected true or false"),
+    (["targets", "--wbc-gain", "pos_omega=1,2"], "expected 3 comma-separated numbers"),
+    (["scenario", "1", "--controller", "bc", "--wbc-gain", "heading_gain=1"],
+     "needs the wbc controller"),
 ])
 def test_targets_and_controller_arguments_are_clear_errors(argv, match):
     with pytest.raises(SystemExit, match=match):
         main(argv)
 
 
-def test_outputs_of_the_wrong_kind_are_refused_before_the_work(tmp_path):
+def test_outputs_of_the_wrong_kind_are_refused_before_the_work(tmp_path, capsys):
     f = tmp_path / "a_file"
     f.write_text("")
-    with pytest.raises(SystemExit, match="is a file; give a directory"):
-        main(["targets", "--out", str(f)])
-    with pytest.raises(SystemExit, match="is a directory; give a file name"):
-        main(["design-wbc", "--out", str(tmp_path)])
+    for argv, match in ((["targets", "--out", str(f)], "is a file; give a directory"),
+                        (["reproduce", "--out", str(f)], "is a file; give a directory"),
+                        (["audit", "--no-calibrate", "--out", str(f)], "is a file"),
+                        (["design-wbc", "--out", str(tmp_path)], "is a directory; give a file"),
+                        (["design", "--out", str(tmp_path)], "is a directory; give a file")):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 2
+        err = capsys.readouterr().err
+        assert "--out" in err and match in err, (argv, err)

@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from tandemarm import load_params
 from tandemarm.control import allocation as al
 from tandemarm.control import governor as gov
-from tandemarm.control.wbc import WbcGains, design_wbc, pid_gains
+from tandemarm.control.wbc import WbcGains, design_wbc, gains_with, pid_gains
 
 
 @pytest.fixture(scope="module")
@@ -137,6 +137,27 @@ def test_static_moment_against_the_rnea(params):
                                    np.asarray(gov.static_moment(params, q, 0.2)), atol=1e-12)
 
 
+@pytest.mark.slow
+def test_trim_roll_moment_is_the_vanes_moment_at_the_hover_trim(params):
+    """The governor's closed-form trim (roll φ and the vanes' roll moment) against the full
+    nonlinear hover trim (Newton on the plant, tandemarm.trim) and the plant's own vane
+    moment there; and it exceeds the level static moment when the arm hangs below."""
+    from tandemarm.model.plant import Env, aero_wrench, mixer
+    from tandemarm.trim import hover_trim
+
+    for q, pl in (([0.0, 1.2, -0.6], 0.0), ([0.6, 0.65, -0.63], 0.0), ([-0.5, 1.0, -1.5], 0.1),
+                  ([0.3, 2.2, -0.4], 0.0)):
+        M, phi = gov.trim_roll_moment(params, jnp.asarray(q), pl)
+        tr = hover_trim(params, np.asarray(q), pl)
+        assert float(phi) == pytest.approx(tr.x[3], abs=2e-5), (q, float(phi), tr.x[3])
+        om, de = mixer(params, jnp.asarray(tr.ub))
+        aw = aero_wrench(params, jnp.asarray(tr.x), om, de, Env(jnp.zeros(3), jnp.asarray(pl)))
+        m_vanes = float(aw.wrench[3])  # at hover the roll moment is the vanes'
+        assert float(M) == pytest.approx(m_vanes, rel=2e-3, abs=1e-4), (q, float(M), m_vanes)
+        level = float(gov.static_moment(params, jnp.asarray(q), pl)[0])
+        assert abs(float(M)) > abs(level)
+
+
 def test_governor_reshapes_an_untrimmable_posture_and_passes_a_feasible_one(params, design):
     """A reference sweeping the arm out sideways to a posture whose static roll moment is
     beyond the limit is held at the limit (flagged), moves no faster than its catch-up
@@ -146,7 +167,7 @@ def test_governor_reshapes_an_untrimmable_posture_and_passes_a_feasible_one(para
     ts = 0.01
     n = 300
     far = np.array([0.0, math.radians(5.0), 0.0])  # arm almost horizontal, sideways
-    assert abs(float(gov.static_moment(params, jnp.asarray(far))[0])) > float(lim)
+    assert abs(float(gov.trim_roll_moment(params, jnp.asarray(far))[0])) > float(lim)
     path = [np.asarray(q0) + min(1.0, k / 100) * (far - np.asarray(q0)) for k in range(n)]
     path += [path[-1] + min(1.0, k / 100) * (np.asarray(q0) - path[-1]) for k in range(n)]
     state = gov.governor_init()
@@ -158,7 +179,7 @@ def test_governor_reshapes_an_untrimmable_posture_and_passes_a_feasible_one(para
         ref = jnp.concatenate([jnp.asarray(qk), jnp.asarray(rate), jnp.zeros(3)])
         state, out, dev = step(state, ref)
         g = np.asarray(out[:3])
-        mom.append(abs(float(gov.static_moment(params, jnp.asarray(g))[0])))
+        mom.append(abs(float(gov.trim_roll_moment(params, jnp.asarray(g))[0])))
         devs.append(float(dev))
         if prev is not None:
             assert np.all(np.abs(g - prev) <= (np.abs(rate) + 2.0) * ts + 1e-9)
@@ -336,3 +357,37 @@ def test_targets_table_reports_median_worst_and_verdict():
     lost = next(r for r in lines if r.startswith("| runs that lost control"))
     assert "1 in 7 corners" in lost and "7 in 7 corners" in lost
     assert lines[-1].startswith("Median over 7 corners")
+
+
+def test_gain_overrides_keep_the_types_and_name_what_is_wrong():
+    g = gains_with(["heading_into_wind=true", "pos_omega=2, 2, 3", "tau_dob=0.04"])
+    assert g.heading_into_wind is True and g.pos_omega == (2.0, 2.0, 3.0)
+    assert g.tau_dob == 0.04 and g.yaw_omega == WbcGains().yaw_omega
+    assert gains_with(["observer=0"]).observer is False
+    for bad, match in (("tau_dob", "expected KEY=VALUE"), ("tau_dob=nan", "a finite number"),
+                       ("observer=2", "true or false"), ("ref_omega=1,2,3", "4 comma")):
+        with pytest.raises(ValueError, match=match):
+            gains_with([bad])
+
+
+@pytest.mark.slow
+def test_heading_turns_and_the_arm_keeps_the_gripper(params):
+    """Heading into the wind, forced round by the arm's moment alone (gate off): in 3.1 the
+    body turns by ~80° and joint 1 turns back, so the gripper error stays that of heading 0
+    (within 30 % and the issue's 1 cm): turning the body does not reach the gripper."""
+    from tandemarm.sim.scenarios import run_scenarios
+
+    def fly(name, gains):
+        d = {"wbc": design_wbc(params, gains=gains_with(gains))} if gains else None
+        r = run_scenarios([name], params, controllers=("wbc",), seed=0, noise=True,
+                          designs=d)[name]
+        lab = r.scenario.runs[0].label
+        return r.metrics["runs"][lab]["wbc"], r.traj[(lab, "wbc")]
+
+    base, _ = fly("3.1", None)
+    turned, tr = fly("3.1", ["heading_into_wind=true", "heading_arm=true",
+                             "heading_gate_force=1e-3"])
+    assert np.degrees(np.abs(tr["psi_off"]).max()) > 75.0
+    assert np.degrees(np.abs(tr["x"][:, 5]).max()) > 70.0
+    e0, e1 = base["ee_error"]["max_norm_m"], turned["ee_error"]["max_norm_m"]
+    assert e1 < 0.01 and e1 < 1.3 * e0, (e0, e1)

@@ -103,7 +103,7 @@ def roll_authority(params, *, grid: int = 41, samples: int = 20000, seed: int = 
     import jax.numpy as jnp
 
     from tandemarm.control import allocation as al
-    from tandemarm.control.governor import static_moment
+    from tandemarm.control.governor import static_moment, trim_roll_moment
     from tandemarm.sim.scenarios import JOINT_MARGIN_DEG
 
     d = np.linspace(-25.0, 25.0, 2001)
@@ -159,6 +159,13 @@ def roll_authority(params, *, grid: int = 41, samples: int = 20000, seed: int = 
         params, np.array([-math.degrees(a_lim)]), We=We)[0]))
     out["scenario2_range_beyond_peak"] = float(np.mean(ms > out["peak_Nm"]))
     out["scenario2_range_beyond_governor"] = float(np.mean(ms > gov_lim))
+    # what the vanes must give at the posture's hover trim (the arm's weight at the roll
+    # that balances the vanes' side force; the governor bounds this one)
+    mt = np.abs(np.asarray(jax.jit(jax.vmap(
+        lambda q: trim_roll_moment(params, q, 0.0)[0]))(jnp.asarray(S))))
+    out["scenario2_range_trim_beyond_peak"] = float(np.mean(mt > out["peak_Nm"]))
+    out["scenario2_range_trim_beyond_governor"] = float(np.mean(mt > gov_lim))
+    out["trim_over_level_median"] = float(np.median(mt[ms > 0.1] / ms[ms > 0.1]))
     out["governor_limit_Nm"] = gov_lim
     out["steady_wind"] = steady_wind_limits(params)
     return out
@@ -255,6 +262,14 @@ def _render_authority(a: dict) -> list[str]:
           f"moment than the vanes' peak; {100 * a['scenario2_range_beyond_governor']:.1f} % "
           f"more than the whole-body controller's governor limit "
           f"({a['governor_limit_Nm']:.3f} N m).", ""]
+    if "scenario2_range_trim_beyond_peak" in a:
+        L += [f"At the posture's hover trim the vanes must give more than the level moment "
+              f"(their side force is balanced by rolling, and the arm's weight then adds; "
+              f"median {a['trim_over_level_median']:.2f}× over that range): "
+              f"{100 * a['scenario2_range_trim_beyond_peak']:.1f} % of scenario 2's range "
+              f"needs more than the vanes' peak, "
+              f"{100 * a['scenario2_range_trim_beyond_governor']:.1f} % more than the "
+              "governor limit (the governor bounds this moment).", ""]
     if "steady_wind" in a:
         sw = a["steady_wind"]
         L += ["Largest steady wind the vehicle hovers in, holding its place at heading 0, "

@@ -263,10 +263,7 @@ def _cmd_design_wbc(args: argparse.Namespace) -> int:
     from tandemarm.sim.io import jsonable
     from tandemarm.sim.wbc_analysis import linear_loop, margins
 
-    out = Path(args.out)
-    if out.is_dir():  # before minutes of work, not after
-        raise SystemExit(f"tandemarm design-wbc: --out {out}: is a directory; give a file "
-                         "name (default out/controller_wbc.json)")
+    out = Path(args.out)  # not a folder: checked by the parser, before minutes of work
     params = load_params(args.config)
     t0 = time.perf_counter()
     print("designing tandemarm's whole-body controller ...", flush=True)
@@ -363,6 +360,23 @@ def _controllers(text: str, cmd: str) -> tuple[str, ...]:
     return out
 
 
+def _wbc_designs(args: argparse.Namespace, params, controllers, cmd: str) -> dict | None:
+    """``--wbc-gain KEY=VALUE`` overrides: the whole-body controller designed with them."""
+    items = getattr(args, "wbc_gain", None) or []
+    if not items:
+        return None
+    from tandemarm.control.wbc import design_wbc, gains_with
+
+    try:
+        gains = gains_with(items)
+    except ValueError as e:
+        raise SystemExit(f"tandemarm {cmd}: --wbc-gain: {e}") from None
+    if "wbc" not in controllers:
+        raise SystemExit(f"tandemarm {cmd}: --wbc-gain needs the wbc controller "
+                         f"(--controller {','.join(controllers)} has none)")
+    return {"wbc": design_wbc(params, gains=gains)}
+
+
 def _cmd_scenario(args: argparse.Namespace) -> int:
     from tandemarm.params import load_params
     from tandemarm.sim.scenarios import SCENARIOS, run_scenarios
@@ -374,9 +388,11 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
                          f"{', '.join(SCENARIOS)} or all")
     controllers = _controllers(args.controller, "scenario")
     params = load_params(args.config)
+    designs = _wbc_designs(args, params, controllers, "scenario")
     out = Path(args.out)
     t0 = time.perf_counter()
     results = run_scenarios(names, params, controllers=controllers, gains=args.gains,
+                            designs=designs,
                             seed=args.seed, noise=args.noise, delay=args.delay, gust=args.gust,
                             sat_aware=not args.plain_l1,
                             progress=lambda s: print(f"  {s}", flush=True))
@@ -444,20 +460,31 @@ def _cmd_targets(args: argparse.Namespace) -> int:
 
     seeds = _seeds(args.seeds)
     controllers = _controllers(args.controller, "targets")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise SystemExit(f"tandemarm targets: --out {out}: is a file; give a directory "
-                         "(default out/targets)")
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(args.out)  # not a file: checked by the parser
+    from tandemarm.sim.scenarios import SCENARIOS
+
+    names = list(SCENARIOS) if args.scenarios == "all" else [
+        n.strip() for n in args.scenarios.split(",") if n.strip()]
+    bad = [n for n in names if n not in SCENARIOS]
+    if bad or not names:
+        raise SystemExit(f"tandemarm targets: --scenarios {args.scenarios!r}: unknown "
+                         f"{bad or 'none'}; allowed {', '.join(SCENARIOS)} (comma-separated) "
+                         "or all")
     params = load_params(args.config)
+    designs = _wbc_designs(args, params, controllers, "targets")
+    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    res = run_targets(seeds, controllers, params, corners=args.robustness,
+    res = run_targets(seeds, controllers, params, corners=args.robustness, names=names,
+                      designs=designs,
                       progress=lambda s: print(f"[{time.perf_counter() - t0:6.1f} s] {s}",
                                                flush=True))
     lines = [f"# Targets of the whole-body controller over seeds {args.seeds}", "",
              f"`tandemarm targets --seeds {args.seeds} --controller {args.controller}"
-             + (" --robustness" if args.robustness else "") + "`; every scenario, sensor "
-             f"noise on; {res['seconds']:.0f} s on {os.cpu_count()} cores.", ""]
+             + (f" --scenarios {args.scenarios}" if args.scenarios != "all" else "")
+             + "".join(f" --wbc-gain {g}" for g in (args.wbc_gain or []))
+             + (" --robustness" if args.robustness else "") + "`; "
+             + ("every scenario" if args.scenarios == "all" else f"scenarios {args.scenarios}")
+             + f", sensor noise on; {res['seconds']:.0f} s on {os.cpu_count()} cores.", ""]
     lines += render_targets(res["seeds"])
     if args.robustness and res.get("corners"):
         lines += ["", "## Model errors (seed 0, the nominal design on each perturbed vehicle)",
@@ -487,8 +514,46 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return reproduce(args.config, args.out, jobs=args.jobs)
 
 
+def _seed_arg(text: str) -> int:
+    """``--seed``: a non-negative integer (NumPy's generators refuse negative seeds)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}"
+                                         ) from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative integer, got {v}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {v}")
+    return v
+
+
+def _out_dir(text: str) -> str:
+    """``--out`` of a command that writes a folder: refused at once if it names a file."""
+    if Path(text).exists() and not Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file; give a directory")
+    return text
+
+
+def _out_file(text: str) -> str:
+    """``--out`` of a command that writes one file: refused at once if it names a folder."""
+    if Path(text).is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a directory; give a file name")
+    return text
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="tandemarm", description=__doc__.splitlines()[0])
+    ap.add_argument("--debug", action="store_true",
+                    help="show the full traceback of an error instead of its one line")
     sub = ap.add_subparsers(dest="cmd", required=True)
     for name, helptext, fn in (
             ("trim", "hover trim of the nonlinear model", _cmd_trim),
@@ -502,16 +567,18 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("audit", help="checks of the printed matrices, our model against "
                                      "eq. (19), grey-box calibration")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
-    p.add_argument("--out", default="out/audit", help="output directory (default: out/audit)")
+    p.add_argument("--out", default="out/audit", type=_out_dir,
+                   help="output directory (default: out/audit)")
     p.add_argument("--no-calibrate", action="store_true", help="skip the grey-box fit")
     p.set_defaults(fn=_cmd_audit)
     p = sub.add_parser("design", help="structured H-inf inner loop (eqs 21-27) for a model")
     p.add_argument("--model", choices=("published", "ours", "calibrated"), default="published",
                    help="plant: eq. (19) as printed, our hover Jacobian, or ours calibrated")
     p.add_argument("--config", help="TOML parameter file (for --model ours/calibrated)")
-    p.add_argument("--starts", type=int, default=10, help="optimizer starts (default 10)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="out/controller.json", help="controller file to write")
+    p.add_argument("--starts", type=_positive_int, default=10, help="optimizer starts (default 10)")
+    p.add_argument("--seed", type=_seed_arg, default=0)
+    p.add_argument("--out", default="out/controller.json", type=_out_file,
+                   help="controller file to write")
     p.set_defaults(fn=_cmd_design)
     p = sub.add_parser("design-wbc", help="tandemarm's whole-body controller: design and "
                                           "stability margins of the sampled loop")
@@ -519,12 +586,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--both-models", action="store_true",
                    help="margins on the one-sided hover Jacobian too (default: the "
                         "central-difference design model only)")
-    p.add_argument("--out", default="out/controller_wbc.json", help="file to write")
+    p.add_argument("--out", default="out/controller_wbc.json", type=_out_file, help="file to write")
     p.set_defaults(fn=_cmd_design_wbc)
     p = sub.add_parser("reproduce", help="the main job: trims, audit, both designs and the "
                                          "section-4 scenarios, to files")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
-    p.add_argument("--out", default="out", help="output directory (default: out/)")
+    p.add_argument("--out", default="out", type=_out_dir, help="output directory (default: out/)")
     p.add_argument("--jobs", type=int, default=None,
                    help="worker processes (default: one per core, at most 3; 1 runs every "
                         "stage in this process)")
@@ -532,8 +599,8 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("identify", help="closed-loop frequency-domain identification of the "
                                         "hover model on simulated flight tests (eqs 18-20)")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default 0)")
-    p.add_argument("--out", default="out/identify",
+    p.add_argument("--seed", type=_seed_arg, default=0, help="sensor-noise seed (default 0)")
+    p.add_argument("--out", default="out/identify", type=_out_dir,
                    help="output directory (default: out/identify)")
     p.set_defaults(fn=_cmd_identify)
     p = sub.add_parser("scenario", help="closed-loop simulation of the paper's section 4 "
@@ -546,7 +613,7 @@ def _parser() -> argparse.ArgumentParser:
                         "controller); both = bc,ac; all (default)")
     p.add_argument("--gains", choices=("ours", "paper"), default="ours",
                    help="gains designed on our model (default) or the printed ones (eq. 28)")
-    p.add_argument("--seed", type=int, default=0, help="seed of random motions, gusts, noise")
+    p.add_argument("--seed", type=_seed_arg, default=0, help="seed of random motions, gusts, noise")
     p.add_argument("--noise", action="store_true", help="add sensor noise (params.sensor)")
     p.add_argument("--delay", action="store_true",
                    help="add the sensor latency params.sensor.delay")
@@ -555,8 +622,11 @@ def _parser() -> argparse.ArgumentParser:
                         "clipping as a known input")
     p.add_argument("--gust", choices=("light", "moderate", "severe"), default="light",
                    help="Dryden severity in scenario 3.3 (default light)")
+    p.add_argument("--wbc-gain", action="append", metavar="KEY=VALUE",
+                   help="override a gain of the whole-body controller (control.wbc.WbcGains; "
+                        "repeatable), e.g. heading_into_wind=true")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
-    p.add_argument("--out", default="out/scenarios", help="output directory")
+    p.add_argument("--out", default="out/scenarios", type=_out_dir, help="output directory")
     p.set_defaults(fn=_cmd_scenario)
     p = sub.add_parser("targets", help="the whole-body controller's targets over seeds (and "
                                        "model errors), every scenario, sensor noise on")
@@ -567,8 +637,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--robustness", action="store_true",
                    help="also fly the whole-body controller on every corner of mass, inertia "
                         "±10 %% and k_t, k_duct ±20 %% (seed 0)")
+    p.add_argument("--scenarios", default="all",
+                   help="scenarios to fly, comma-separated (default all)")
+    p.add_argument("--wbc-gain", action="append", metavar="KEY=VALUE",
+                   help="override a gain of the whole-body controller (control.wbc.WbcGains; "
+                        "repeatable), e.g. heading_into_wind=true")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
-    p.add_argument("--out", default="out/targets", help="output directory")
+    p.add_argument("--out", default="out/targets", type=_out_dir, help="output directory")
     p.set_defaults(fn=_cmd_targets)
     return ap
 
@@ -584,8 +659,15 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return args.fn(args)
-    except (ParameterError, TrimError, UnreachableError, SimulationDiverged) as exc:
-        print(f"tandemarm {args.cmd}: error: {exc}", file=sys.stderr)
+    except (ParameterError, TrimError, UnreachableError, SimulationDiverged, ValueError,
+            OSError) as exc:
+        # one line for the user (the what, the field and the allowed range are in the
+        # message); --debug shows where
+        if args.debug:
+            raise
+        what = "" if isinstance(exc, ParameterError | TrimError | UnreachableError |
+                                SimulationDiverged) else f"{type(exc).__name__}: "
+        print(f"tandemarm {args.cmd}: error: {what}{exc}", file=sys.stderr)
         return 2
 
 

@@ -207,7 +207,7 @@ class EnvParams:
     """Air and gravity."""
 
     rho: float = _f("kg/m^3", 0.1, 2.0)
-    g: float = _f("m/s^2", 0.0, 30.0)
+    g: float = _f("m/s^2", 0.0, 30.0, lo_open=True)  # > 0: the hover trim balances weight
 
 
 _GROUPS: dict[str, type] = {
@@ -383,6 +383,11 @@ def from_dict(raw: Mapping[str, Mapping[str, Any]]) -> Params:
     missing = set(_GROUPS) - set(raw)
     if missing:
         raise ParameterError(f"missing parameter group(s) {sorted(missing)}")
+    for g in _GROUPS:
+        if not isinstance(raw[g], Mapping):
+            raise ParameterError(f"[{g}] must be a table of parameters (e.g. [{g}] with "
+                                 f"'name = value' lines); got {type(raw[g]).__name__} "
+                                 f"{raw[g]!r:.60}")
     groups = {g: cls(**_convert(g, cls, raw[g])) for g, cls in _GROUPS.items()}
     return validate(Params(**groups))
 
@@ -425,8 +430,16 @@ def _read_toml(path: str | Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except FileNotFoundError as exc:
         raise ParameterError(f"parameter file not found: {path}") from exc
+    except IsADirectoryError as exc:
+        raise ParameterError(f"parameter file {path} is a directory; give a TOML file") from exc
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{path}: not a text file (TOML must be UTF-8): {exc.reason} at "
+                             f"byte {exc.start}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML: {exc}") from exc
+    except OSError as exc:
+        raise ParameterError(f"parameter file {path}: cannot be read: "
+                             f"{exc.strerror or exc}") from exc
 
 
 def _default_raw() -> dict[str, Any]:

@@ -127,13 +127,31 @@ def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0
     pl = jnp.asarray(payload, dtype=float)
     if not 0.0 <= float(payload) <= float(params.arm.payload_max) + 1e-12:
         raise TrimError(f"payload = {payload:g} kg outside [0, {params.arm.payload_max:g}] kg")
+    qn = np.asarray(qq, float)
+    if qn.shape != (3,) or not np.all(np.isfinite(qn)):
+        raise TrimError(f"posture {qn.tolist()}: expected three finite joint angles [rad]")
+    lo, hi = np.asarray(params.arm.q_min, float), np.asarray(params.arm.q_max, float)
+    for i in range(3):
+        if not lo[i] - 1e-9 <= qn[i] <= hi[i] + 1e-9:
+            raise TrimError(f"posture: joint {i + 1} at {np.degrees(qn[i]):g} deg outside its "
+                            f"limits [{np.degrees(lo[i]):g}, {np.degrees(hi[i]):g}] deg "
+                            "(arm.q_min_deg, arm.q_max_deg)")
     W = float((params.vehicle.mass + np.sum(params.arm.link_mass) + payload) * params.env.g)
     z = np.zeros(6)
-    z[0] = _seed_speed(params, W) / float(params.mixer.omega_alt)
+    w_seed = _seed_speed(params, W)
+    if 2 * float(_hover_thrust(params, w_seed)) < 0.99 * W:
+        top = 2 * float(_hover_thrust(params, 2 * float(params.mixer.omega_max)))
+        raise TrimError(
+            f"the rotors cannot carry the weight: {W:.1f} N (vehicle.mass, arm.link_mass, "
+            f"payload) against {top:.1f} N from both ducts at twice mixer.omega_max "
+            f"({2 * float(params.mixer.omega_max) * 30 / np.pi:.0f} rpm); check the mass, "
+            "the rotor pitch (rotor.theta0_deg, rotor.theta_rw_deg), rotor.lift_slope and "
+            "duct.k_t")
+    z[0] = w_seed / float(params.mixer.omega_alt)
     x = np.asarray(hover_state(params, qq), dtype=float).copy()
     u = np.zeros(7)
     res = np.inf
-    for it in range(1, max_iter + 1):  # noqa: B007 (it is reported)
+    for it in range(1, max_iter + 1):
         x[3], x[4] = z[4], z[5]
         u[0:4] = z[0:4]
         xdot, aero, tau, jx, ju = point_jacobians(params, x.copy(), u.copy(), pl, wind)
@@ -143,7 +161,18 @@ def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0
         res = float(np.max(np.abs(r)))
         if res < tol:
             break
-        step = np.linalg.solve(J, r)
+        try:
+            step = np.linalg.solve(J, r)
+        except np.linalg.LinAlgError:
+            names = ["collective", "roll", "pitch", "yaw", "roll angle", "pitch angle"]
+            dead = [names[j] for j in range(6) if not np.any(np.abs(J[:, j]) > 1e-12)]
+            raise TrimError(
+                f"hover trim: singular Jacobian at iteration {it} (weight {W:.1f} N, posture "
+                f"{np.degrees(qn).round(1).tolist()} deg): "
+                + (f"no effect of {', '.join(dead)}" if dead else "two inputs act alike")
+                + "; the vehicle is not trimmable with these parameters (check env.g, the "
+                "rotor pitch rotor.theta0_deg / rotor.theta_rw_deg, the mixer scales and the "
+                "vane lever vane.z)") from None
         # damp steps that would tilt by more than 0.3 rad or change u by more than 0.5
         s = max(1.0, float(np.max(np.abs(step) / np.array([0.5, 0.5, 0.5, 0.5, 0.3, 0.3]))))
         z = z - step / s

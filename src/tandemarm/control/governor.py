@@ -13,8 +13,9 @@ segment,
     g_k = g_{k−1} + λ_k (q_k − g_{k−1}),
     λ_k = max{λ ∈ [0, λ̄_k] : |M_x(g_{k−1} + λ (q_k − g_{k−1}))| ≤ M_lim},
 
-with M_x the arm's static roll moment (:func:`static_moment`) and M_lim a fraction of the
-vanes' moment (a margin for the control and the arm's dynamic moments). λ̄_k caps each
+with M_x the vanes' roll moment at the posture's trim (:func:`trim_roll_moment`, below) and
+M_lim a fraction of the vanes' moment (a margin for the control and the arm's dynamic
+moments). λ̄_k caps each
 joint's step at (|q̇_k| + ``v_catch``) T_s: the reference's own motion plus a catch-up speed,
 so that when the requested posture becomes feasible again the arm returns to it smoothly,
 not in one sample. λ_k is found by bisection (``BISECTIONS`` steps); the segment is one
@@ -31,6 +32,20 @@ fraction of samples reshaped and the RMS of |g − q|.
 The static moment of the arm (body frame, level vehicle): M_x = g Σ m_i y_i, M_y = −g Σ m_i
 x_i, with (x_i, y_i) the body-frame position of link i's COM (the payload merged into link
 3 at the gripper).
+
+The governor bounds the roll moment the vanes must give *at the hover trim* of the posture
+(:func:`trim_roll_moment`), not the level static moment: the vanes' roll moment comes with
+their side force F_v at z_v below the CG, which the vehicle can only balance by rolling
+(W sin φ = −F_v, W the whole weight); rolled, the arm hanging below adds the moment of its
+weight's side component. With R = Σ m_i r_i (body) the moment balance about the CG is
+z_v W sin φ = −g R_y cos φ + g R_z sin φ, so
+
+    φ = atan2(−g R_y, z_v W − g R_z),   M_vanes = z_v W sin φ,
+
+≈ M_x / (1 − g R_z / (z_v W)) for small φ: 19 % more than the level moment with the arm
+hanging (R_z ≈ 0.14 kg m, z_v W ≈ 8.1 N m). Bounding the level moment let scenario 2 ask the
+vanes for 0.90 N m against a 0.75 N m limit, and a 10 % lighter vehicle (less exit flow,
+0.81 N m of window) was lost (docs/wbc.md).
 """
 
 from __future__ import annotations
@@ -43,7 +58,8 @@ from jax import Array
 from tandemarm.model.multibody import arm_kinematics, link_inertias
 from tandemarm.params import Params
 
-__all__ = ["BISECTIONS", "GovState", "governor_init", "governor_step", "static_moment"]
+__all__ = ["BISECTIONS", "GovState", "governor_init", "governor_step", "static_moment",
+           "trim_roll_moment"]
 
 BISECTIONS = 10
 
@@ -56,6 +72,26 @@ def static_moment(params: Params, q: Array, payload: Array | float = 0.0) -> Arr
     com = jnp.stack([kin.o[i + 1] + kin.R[i + 1] @ li.c[i] for i in range(3)])
     r = jnp.sum(li.m[:, None] * com, axis=0)  # Σ m_i r_i
     return jnp.cross(r, jnp.array([0.0, 0.0, params.env.g]))
+
+
+def _first_moment(params: Params, q: Array, payload: Array | float) -> tuple[Array, Array]:
+    kin = arm_kinematics(params.arm, q)
+    li = link_inertias(params.arm, payload)
+    com = jnp.stack([kin.o[i + 1] + kin.R[i + 1] @ li.c[i] for i in range(3)])
+    return jnp.sum(li.m[:, None] * com, axis=0), jnp.sum(li.m)
+
+
+def trim_roll_moment(params: Params, q: Array, payload: Array | float = 0.0
+                     ) -> tuple[Array, Array]:
+    """Roll moment [N m] the vanes give at the hover trim of posture ``q`` (module
+    docstring), and the trim's roll angle φ [rad]: the vanes' side force at ``vane.z`` below
+    the CG balanced by the roll, the arm's weight taken at that roll."""
+    R, m_arm = _first_moment(params, q, payload)
+    g = params.env.g
+    W = (params.vehicle.mass + m_arm) * g
+    a = params.vane.z * W
+    phi = jnp.arctan2(-g * R[1], a - g * R[2])
+    return a * jnp.sin(phi), phi
 
 
 class GovState(NamedTuple):
@@ -76,14 +112,14 @@ def governor_step(params: Params, state: GovState, q0: Array, qref: Array, paylo
     """One sample: requested reference ``qref`` (9,) [q, q̇, q̈] → ``(state, governed (9,),
     deviation |g − q| [rad])``.
 
-    ``m_lim`` [N m] bounds |M_x| of :func:`static_moment`; ``v_catch`` [rad/s] the catch-up
+    ``m_lim`` [N m] bounds |M| of :func:`trim_roll_moment`; ``v_catch`` [rad/s] the catch-up
     speed; ``q0`` (3,) the rest posture; ``ts`` the sample time [s].
     """
     q = qref[0:3]
     prev = jnp.where(state.started, state.g, q)
 
     def ok(z):
-        return jnp.abs(static_moment(params, z, payload)[0]) <= m_lim
+        return jnp.abs(trim_roll_moment(params, z, payload)[0]) <= m_lim
 
     # an infeasible previous posture (payload grasped) retreats towards the rest posture
     target = jnp.where(ok(prev), q, q0)

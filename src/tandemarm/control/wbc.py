@@ -71,8 +71,8 @@ from tandemarm.model.actuators import joint_torque_limits
 from tandemarm.model.rotations import euler_rate_matrix, euler_to_rotation
 from tandemarm.params import Params
 
-__all__ = ["WbcDesign", "WbcGains", "WbcParams", "WbcState", "design_wbc", "pid_gains",
-           "placeholder_wbc", "wbc_init", "wbc_params", "wbc_step"]
+__all__ = ["WbcDesign", "WbcGains", "WbcParams", "WbcState", "design_wbc", "gains_with",
+           "pid_gains", "placeholder_wbc", "wbc_init", "wbc_params", "wbc_step"]
 
 _VERSION = 1  # bump when the design procedure changes (invalidates the cache)
 
@@ -122,15 +122,58 @@ class WbcGains:
     lateral_accel_share: float = 0.5  # measured (1) or desired (0) lateral accel. in the moments
     lateral_accel_filtered: bool = False  # the measured share low-passed (tau_base_accel)
     observer: bool = True  # the disturbance observer's estimate is used (off: zero)
-    # heading into the wind (task mode): the heading turns the body's x axis (the strong,
-    # pitch axis) onto the axis of the observer's horizontal force, the arm's base joint keeps
-    # the gripper (docs/wbc.md, "Heading into the wind")
+    # heading into the wind (task mode): the heading that puts the least of the wind's and
+    # the arm's static moment on the weak roll axis (docs/wbc.md, "Heading into the wind");
+    # the arm's base joint keeps the gripper
     heading_into_wind: bool = False
-    heading_gain: float = 0.5  # 1/s: heading rate = gain × sin(2 × axis error) (τ = 1/2k)
-    heading_tau: float = 1.0  # s, low-pass of the force axis (doubled-angle vector)
-    heading_force_ref: float = 4.0  # N, force below which the turn slows (∝ |F|²/F_ref²)
-    heading_rate_max: float = 0.6  # rad/s
+    heading_gain: float = 2.0  # 1/s: heading rate = gain × sin(2 × axis error) (τ = 1/2k)
+    heading_tau: float = 0.3  # s, low-pass of the doubled-angle vectors
+    heading_force_ref: float = 14.6  # N, wind force scale: 4.16 N/(m/s) × the 3.5 m/s side
+    #   wind the rest posture holds (tandemarm audit, steady wind)
+    heading_gate_force: float = 4.0  # N, wind force below which the turn slows (∝ |F|²)
+    heading_arm: bool = False  # the arm's static moment enters the heading's cost (docs/wbc.md)
+    heading_rate_max: float = 1.5  # rad/s
     heading_max_deg: float = 80.0  # deg, largest heading offset (joint 1's ±90° less margin)
+
+
+def gains_with(overrides: list[str] | tuple[str, ...], base: WbcGains | None = None
+               ) -> WbcGains:
+    """:class:`WbcGains` with ``KEY=VALUE`` overrides (the CLI's ``--wbc-gain``): booleans
+    as true/false (1/0, yes/no), numbers as written, tuples comma-separated with the field's
+    length. Raises ValueError naming the key and what it allows."""
+    from dataclasses import replace
+
+    g = WbcGains() if base is None else base
+    known = {f.name: getattr(g, f.name) for f in dataclasses_fields(g)}
+    new: dict[str, Any] = {}
+    for item in overrides:
+        key, sep, text = (t.strip() for t in item.partition("="))
+        if not sep or key not in known:
+            raise ValueError(f"whole-body controller gain {item!r}: expected KEY=VALUE with KEY "
+                             f"one of {', '.join(known)}")
+        cur = known[key]
+        try:
+            if isinstance(cur, bool):
+                low = text.lower()
+                if low not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError
+                val: Any = low in ("true", "1", "yes")
+            elif isinstance(cur, tuple):
+                val = tuple(float(v) for v in text.split(","))
+                if len(val) != len(cur):
+                    raise ValueError
+            else:
+                val = float(text)
+                if not math.isfinite(val):
+                    raise ValueError
+        except ValueError:
+            kind = ("true or false" if isinstance(cur, bool) else
+                    f"{len(cur)} comma-separated numbers" if isinstance(cur, tuple)
+                    else "a finite number")
+            raise ValueError(f"whole-body controller gain {key}={text!r}: expected {kind} "
+                             f"(default {cur})") from None
+        new[key] = val
+    return replace(g, **new)
 
 
 @dataclass(frozen=True)
@@ -337,7 +380,9 @@ class WbcParams(NamedTuple):
     hw_on: Array  # 1: heading into the wind (task mode only)
     hw_gain: Array  # 1/s
     a_hw: Array  # filter coefficient of the force axis
-    hw_f2: Array  # N², the force reference squared
+    hw_f2: Array  # N², the gate force squared
+    hw_fref: Array  # N
+    hw_arm: Array  # 1: the arm's static moment in the cost
     hw_rate: Array  # rad/s
     hw_max: Array  # rad
     q0: Array
@@ -382,7 +427,8 @@ def wbc_params(design: WbcDesign) -> WbcParams:
         lat_filt=f(1.0 if g.lateral_accel_filtered else 0.0),
         dob_on=f(1.0 if g.observer else 0.0),
         hw_on=f(1.0 if g.heading_into_wind else 0.0), hw_gain=f(g.heading_gain),
-        a_hw=coef(g.heading_tau), hw_f2=f(g.heading_force_ref ** 2),
+        a_hw=coef(g.heading_tau), hw_f2=f(g.heading_gate_force ** 2),
+        hw_fref=f(g.heading_force_ref), hw_arm=f(1.0 if g.heading_arm else 0.0),
         hw_rate=f(g.heading_rate_max), hw_max=f(math.radians(g.heading_max_deg)),
         q0=f(np.asarray(model.arm.q0, float)), ts=ts)
 
@@ -403,6 +449,7 @@ class WbcState(NamedTuple):
     tau_ext: Array  # (3,) joint disturbance torque estimate [N m]
     gov: gov.GovState
     wind_axis: Array  # (2,) [N²] low-passed doubled-angle vector of the horizontal force
+    cost_axis: Array  # (2,) [-] low-passed doubled-angle vector of the heading's cost
     psi_off: Array  # rad, heading offset into the wind
     started: Array
 
@@ -411,8 +458,8 @@ def wbc_init(wp: WbcParams) -> WbcState:
     """Zero integrals and observer; the first sample initialises the reference models."""
     z3, z4, z6 = jnp.zeros(3), jnp.zeros(4), jnp.zeros(6)
     return WbcState(jnp.zeros((4, 3)), z4, z3, z6, z6, jnp.asarray(0.0), wp.wm.ub0, z3, z6,
-                    z3, z3, gov.governor_init(), jnp.zeros(2), jnp.asarray(0.0),
-                    jnp.asarray(False))
+                    z3, z3, gov.governor_init(), jnp.zeros(2), jnp.zeros(2),
+                    jnp.asarray(0.0), jnp.asarray(False))
 
 
 def _wrap(a):
@@ -528,18 +575,30 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     W_cmd = al.model_wrench(m, wp.wm, state.u_prev, v_exit)
     d_raw = W_meas - W_cmd
     d_hat = jnp.where(started, state.d_hat + wp.a_dob * (d_raw - state.d_hat), 0.0) * wp.dob_on
-    # ---- heading into the wind (task mode): the axis of the observer's horizontal force in
-    # the earth frame as a doubled-angle vector [F_x² − F_y², 2 F_x F_y] (an axis, not a
-    # direction: nose or tail into the wind), low-passed; the heading offset turns the body's
-    # x axis onto it at k sin(2 × error), slower where the force is small, within the base
-    # joint's range around the planned path
+    # ---- heading into the wind (task mode). The roll axis is the weak one: a heading ψ puts
+    # the share sin²(θ − ψ) of a horizontal load of axis θ on it. The wind's load has the
+    # axis of the observer's horizontal force F (earth frame); the arm's static moment that of
+    # its horizontal first moment r = Σ m_i r_i (a gripper held out fore or aft loads pitch).
+    # Σ a_i² sin²(θ_i − ψ), each load a_i in its authority's units (F / F_ref, |r| g / the
+    # governor's limit), is least at ψ = ½ arg Σ a_i² e^{2iθ_i}: the doubled-angle vectors
+    # [x² − y², 2xy] add. Low-passed; the heading offset turns onto that axis at
+    # k sin(2 × error), slowed by (|F| / F_gate)² below the gate force, within the base
+    # joint's range around the planned path.
+    c0, s0 = jnp.cos(p_ref[3]), jnp.sin(p_ref[3])
     f_h = (R @ d_hat[0:3])[0:2]
+    m_arm = gov.static_moment(m, q_ref[0:3], payload)  # at the planned posture, heading p_ref
+    r_b = jnp.stack([-m_arm[1], m_arm[0]]) / g  # [kg m] horizontal first moment, body
+    r_h = jnp.stack([c0 * r_b[0] - s0 * r_b[1], s0 * r_b[0] + c0 * r_b[1]])  # earth
     f2 = jnp.stack([f_h[0] ** 2 - f_h[1] ** 2, 2.0 * f_h[0] * f_h[1]])
+    r2 = jnp.stack([r_h[0] ** 2 - r_h[1] ** 2, 2.0 * r_h[0] * r_h[1]])
+    cost = f2 / wp.hw_fref ** 2 + wp.hw_arm * r2 * (g / wp.gov_limit) ** 2
     wind_axis = jnp.where(started, state.wind_axis + wp.a_hw * (f2 - state.wind_axis), 0.0)
+    cost_axis = jnp.where(started, state.cost_axis + wp.a_hw * (cost - state.cost_axis), 0.0)
     hw = wp.hw_on * (ee_mode > 0.5)
     phi2 = 2.0 * (p_ref[3] + state.psi_off)
-    pull = ((wind_axis[1] * jnp.cos(phi2) - wind_axis[0] * jnp.sin(phi2))
-            / jnp.maximum(jnp.linalg.norm(wind_axis), wp.hw_f2))
+    gate = jnp.minimum(1.0, jnp.linalg.norm(wind_axis) / wp.hw_f2)
+    pull = gate * ((cost_axis[1] * jnp.cos(phi2) - cost_axis[0] * jnp.sin(phi2))
+                   / jnp.maximum(jnp.linalg.norm(cost_axis), 1e-9))
     hw_rate = jnp.where(hw > 0.5, wp.hw_gain * pull, -wp.hw_gain * 2.0 * state.psi_off)
     lo_q, hi_q = jnp.asarray(m.arm.q_min)[0], jnp.asarray(m.arm.q_max)[0]
     margin = 0.5 * (hi_q - lo_q) - wp.hw_max
@@ -676,7 +735,7 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     arm_wind = (jnp.abs(tau_u) > tmax) & (ea * tau_u > 0)
     arm_integ = state.arm_integ + jnp.where(arm_wind, 0.0, ts * ea)
     new = WbcState(ref, integ, arm_integ, d_hat, d_slow, v_air, alloc.ub, qdd_ach, acc_f,
-                   qd, tau_ext, gst, wind_axis, psi_off, jnp.asarray(True))
+                   qd, tau_ext, gst, wind_axis, cost_axis, psi_off, jnp.asarray(True))
     return new, {"u_b": alloc.ub, "tau_cmd": tau, "gov_dev": gov_dev,
                  "alloc_short": alloc.short, "d_hat": d_hat, "att_des": att_des,
                  "q_des": qr[0:3], "v_air": v_air, "psi_off": psi_off,

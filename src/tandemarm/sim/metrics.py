@@ -288,6 +288,14 @@ def scenario_metrics(params: Params, sc, traj: dict, controllers) -> dict[str, A
                                                    strict=True)),
                              "max_norm_m": float(np.linalg.norm(ee_e, axis=1).max()),
                              "rms_norm_m": float(rmse(np.linalg.norm(ee_e, axis=1)))}
+        if "wind" in tr and np.any(tr["wind"][:, 0:2] != 0.0):
+            # the gusts the vehicle met: horizontal, and across its heading (the side the
+            # vanes must hold, docs/wbc.md)
+            wh = tr["wind"][:, 0:2]
+            side = -np.sin(x[:, 5]) * wh[:, 0] + np.cos(x[:, 5]) * wh[:, 1]
+            r["wind"] = {"max_horizontal_m_s": float(np.linalg.norm(wh, axis=1).max()),
+                         "max_side_m_s": float(np.abs(side).max()),
+                         "rms_side_m_s": float(rmse(side))}
         if sc.name == "4":
             r["push"] = push_response(t, tr["ee"] - tr["ee_ref"], sc.info["push_on_s"],
                                       sc.info["push_off_s"])

@@ -46,6 +46,8 @@ TARGETS = (
     Target("3.2 rms", "3.2", "3.2 gripper error, RMS", 0.006, "m"),
     Target("3.3 max", "3.3", "3.3 light turbulence gripper error, max", 0.10, "m"),
     Target("3.3 rms", "3.3", "3.3 gripper error, RMS", 0.03, "m"),
+    Target("3.3 side gust", "3.3", "3.3 light: largest gust across the heading (reported)",
+           math.inf, "m/s"),
     Target("3.3 moderate max", "3.3 moderate", "3.3 moderate turbulence, max (reported)",
            math.inf, "m"),
     Target("3.3 moderate rms", "3.3 moderate", "3.3 moderate turbulence, RMS (reported)",
@@ -63,7 +65,7 @@ TARGETS = (
     Target("1 ss", "1", "1 steady error, largest axis (ψ: 1° counted as 1 cm)", 0.005, "m"),
     Target("4 displacement", "4", "4 gripper displaced by the 2 N push, worst run", 0.02, "m"),
     Target("4 recovery", "4", "4 back within 5 mm after the onset, worst run", 2.0, "s"),
-    Target("lost", "*", "runs that lost control (every scenario, light turbulence)", 0.0,
+    Target("lost", "*", "runs that lost control (every scenario flown, light turbulence)", 0.0,
            "runs"),
     Target("3.3 moderate lost", "3.3 moderate",
            "3.3 moderate turbulence: runs that lost control (reported)", math.inf, "runs"),
@@ -98,6 +100,9 @@ def target_values(metrics: Mapping[str, Mapping[str, Any]], controller: str
         if e:
             out[f"{name} max"] = float(e["max_norm_m"])
             out[f"{name} rms"] = float(e["rms_norm_m"])
+    g = run("3.3", "wind", "max_side_m_s")
+    if g is not None:
+        out["3.3 side gust"] = float(g)
     r = run("2", "rmse")
     if r:
         out.update({"2 x": r["x"], "2 y": r["y"], "2 z": r["z"], "2 psi": r["psi_deg"]})
@@ -215,11 +220,13 @@ def corner_params(params, signs: Mapping[str, int]):
 def run_targets(seeds: Sequence[int], controllers: Sequence[str], params=None, *,
                 names: Sequence[str] | None = None, corners: bool = False,
                 corner_seed: int = 0, corner_controllers: Sequence[str] = ("wbc",),
+                designs: Mapping[str, Any] | None = None,
                 progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Fly every scenario with sensor noise for each seed (3.3 also in moderate turbulence,
     reported without a bound), and optionally every corner of
     :data:`CORNERS` (seed ``corner_seed``, ``corner_controllers``, each vehicle starting from
-    its own hover trim, the controllers designed on the nominal model).
+    its own hover trim, the controllers designed on the nominal model). ``designs`` (by
+    controller name) replaces the default design of those given.
 
     Returns
     -------
@@ -237,7 +244,7 @@ def run_targets(seeds: Sequence[int], controllers: Sequence[str], params=None, *
     say = progress or (lambda s: None)
     params = load_params() if params is None else params
     names = tuple(SCENARIOS if names is None else names)
-    designs = designs_for(tuple(controllers), params, "ours", None, progress=say)
+    designs = designs_for(tuple(controllers), params, "ours", designs, progress=say)
     per_seed: dict[str, list[dict[str, float]]] = {c: [] for c in controllers}
     metrics: dict[int, dict[str, Any]] = {}
     for k, seed in enumerate(seeds):
