@@ -149,5 +149,5 @@ def test_debug_shows_the_traceback(tmp_path):
 
     f = tmp_path / "bad.toml"
     f.write_text("[env]\ng = 0.0\n")
-    with pytest.raises(ParameterError, match="env.g"):
+    with pytest.raises(ParameterError, match=r"env\.g"):
         main(["--debug", "trim", "--config", str(f)])
