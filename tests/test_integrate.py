@@ -161,3 +161,22 @@ def test_simulate_is_deterministic():
     assert np.all(np.isfinite(a))
     assert np.array_equal(a, b)
     assert np.ptp(a[:, 3]) > 0 and np.ptp(a[:, 8]) > 0  # the run is not trivial
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.005, float("nan"), 2.0, "fast"])
+def test_simulate_refuses_a_step_outside_its_range(dt):
+    with pytest.raises(ValueError, match=r"dt = .*\(0, 1\]"):
+        simulate(P, _x0(), _inputs(), Env.calm(0.1), dt)
+
+
+def test_simulate_words_a_bad_start_as_such():
+    x0 = _x0()
+    x0[7] = np.nan
+    with pytest.raises(ValueError, match=r"initial state is not finite in v"):
+        simulate(P, x0, _inputs(), Env.calm(0.1), DT)
+    x0 = _x0()
+    x0[0] = 1e81
+    with pytest.raises(ValueError, match=r"initial state is beyond ±1e\+06 in x"):
+        simulate(P, x0, _inputs(), Env.calm(0.1), DT)
+    with pytest.raises(ValueError, match="18 components"):
+        simulate(P, x0[:12], _inputs(), Env.calm(0.1), DT)

@@ -6,6 +6,7 @@ held constant over a step (zero-order hold), one input row per step.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from functools import partial
 from typing import Any
@@ -15,7 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-__all__ = ["PLANT_DT", "SimulationDiverged", "check_finite", "integrate", "rk4_step", "simulate"]
+__all__ = ["BAD_STATE", "PLANT_DT", "SimulationDiverged", "check_finite", "integrate", "rk4_step",
+           "simulate"]
 
 
 PLANT_DT = 0.005
@@ -24,16 +26,23 @@ within 2e-8 (any state, SI units) of a 0.16 ms reference over 2 s of open-loop h
 (benchmarks/step_convergence.py, docs/model.md "Plant step size")."""
 
 
+BAD_STATE = 1e6
+"""Bound on every state component (SI units: m, rad, m/s, rad/s): beyond it a state is not
+physical for this vehicle (MuJoCo's bad-state check does the same), and :func:`simulate`
+stops there as it does at a non-finite one."""
+
+
 class SimulationDiverged(RuntimeError):
-    """The state became non-finite; ``time`` [s] and ``state`` are the last finite ones."""
+    """The state became non-finite or left ±:data:`BAD_STATE`; ``time`` [s] and ``state`` are
+    the last good ones."""
 
     def __init__(self, time: float, state: np.ndarray, names: tuple[str, ...] | None = None):
         self.time = time
         self.state = state
         names = names or tuple(f"x{i}" for i in range(len(state)))
         listing = ", ".join(f"{n}={v:.4g}" for n, v in zip(names, state, strict=True))
-        super().__init__(f"simulation diverged after t = {time:.6g} s (state non-finite in the "
-                         f"next step); last finite state: {listing}")
+        super().__init__(f"simulation diverged after t = {time:.6g} s (state non-finite or "
+                         f"beyond ±{BAD_STATE:g} in the next step); last good state: {listing}")
 
 
 def rk4_step(f: Callable[[Array, Array], Array], x: Array, u: Array, dt: float) -> Array:
@@ -49,7 +58,7 @@ def _scan(f: Callable[[Array, Array], Array], x0: Array, us: Array, dt: float):
     def body(carry, u):
         x, ok = carry
         xn = rk4_step(f, x, u, dt)
-        fin = jnp.all(jnp.isfinite(xn))
+        fin = jnp.all(jnp.isfinite(xn)) & jnp.all(jnp.abs(xn) < BAD_STATE)
         ok_n = ok & fin
         x_keep = jnp.where(ok_n, xn, x)
         return (x_keep, ok_n), (x_keep, ok_n)
@@ -94,9 +103,33 @@ def simulate(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
     """
     from tandemarm.model.plant import STATE_NAMES
 
-    x0 = jnp.asarray(x0, dtype=float)
-    us = jnp.asarray(us, dtype=float)
-    traj, oks = _plant_run(params, x0, us, env, float(dt), joint_mode)
+    try:
+        dt_f = float(dt)
+    except (TypeError, ValueError):
+        raise ValueError(f"dt = {dt!r}: the plant step must be a number of seconds in "
+                         "(0, 1]") from None
+    if not (math.isfinite(dt_f) and 0.0 < dt_f <= 1.0):
+        raise ValueError(f"dt = {dt!r} s: the plant step must be in (0, 1] s "
+                         f"(default {PLANT_DT} s)")
+    x0n = np.asarray(x0, dtype=float)
+    if x0n.shape != (len(STATE_NAMES),):
+        raise ValueError(f"x0 has shape {x0n.shape}; the state has {len(STATE_NAMES)} "
+                         f"components ({', '.join(STATE_NAMES)})")
+    bad = [n for n, v in zip(STATE_NAMES, x0n, strict=True) if not math.isfinite(v)]
+    if bad:
+        raise ValueError(f"the initial state is not finite in {', '.join(bad)}: a run cannot "
+                         "start from NaN or inf")
+    big = [n for n, v in zip(STATE_NAMES, x0n, strict=True) if abs(v) >= BAD_STATE]
+    if big:
+        raise ValueError(f"the initial state is beyond ±{BAD_STATE:g} in {', '.join(big)}")
+    usn = np.asarray(us, dtype=float)
+    if usn.ndim != 2 or usn.shape[0] < 1:
+        raise ValueError(f"us has shape {usn.shape}: expected (n_steps ≥ 1, n_inputs)")
+    # (a non-finite input is not refused here: the run stops there and reports its time and
+    # the last good state, SimulationDiverged)
+    x0 = jnp.asarray(x0n)
+    us = jnp.asarray(usn)
+    traj, oks = _plant_run(params, x0, us, env, dt_f, joint_mode)
     if check:
-        check_finite(traj, oks, dt, STATE_NAMES)
+        check_finite(traj, oks, dt_f, STATE_NAMES)
     return traj
