@@ -67,14 +67,13 @@ BISECTIONS = 10
 def static_moment(params: Params, q: Array, payload: Array | float = 0.0) -> Array:
     """Static moment (3,) [N m] of the arm's weight about the vehicle CG, body frame, level
     vehicle (module docstring)."""
-    kin = arm_kinematics(params.arm, q)
-    li = link_inertias(params.arm, payload)
-    com = jnp.stack([kin.o[i + 1] + kin.R[i + 1] @ li.c[i] for i in range(3)])
-    r = jnp.sum(li.m[:, None] * com, axis=0)  # Σ m_i r_i
+    r, _ = _first_moment(params, q, payload)
     return jnp.cross(r, jnp.array([0.0, 0.0, params.env.g]))
 
 
 def _first_moment(params: Params, q: Array, payload: Array | float) -> tuple[Array, Array]:
+    """The arm's first moment Σ m_i r_i [kg m] (body frame, link COMs, payload at the
+    gripper) and its mass [kg]."""
     kin = arm_kinematics(params.arm, q)
     li = link_inertias(params.arm, payload)
     com = jnp.stack([kin.o[i + 1] + kin.R[i + 1] @ li.c[i] for i in range(3)])
