@@ -42,10 +42,9 @@ z_v W sin φ = −g R_y cos φ + g R_z sin φ, so
 
     φ = atan2(−g R_y, z_v W − g R_z),   M_vanes = z_v W sin φ,
 
-≈ M_x / (1 − g R_z / (z_v W)) for small φ: 19 % more than the level moment with the arm
-hanging (R_z ≈ 0.14 kg m, z_v W ≈ 8.1 N m). Bounding the level moment let scenario 2 ask the
-vanes for 0.90 N m against a 0.75 N m limit, and a 10 % lighter vehicle (less exit flow,
-0.81 N m of window) was lost (docs/wbc.md).
+≈ M_x / (1 − g R_z / (z_v W)) for small φ: more than the level moment whenever the arm hangs
+below the CG (R_z > 0; 1.16× in the median over scenario 2's range, ``tandemarm audit``).
+Bounding the level moment lost a 10 % lighter vehicle in scenario 2 (docs/wbc.md).
 """
 
 from __future__ import annotations
