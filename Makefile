@@ -22,8 +22,10 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# exit status 3: done, but a flown run lost control (the paper's controllers do in seed 0;
+# README "Exit status"): the reproduction itself succeeded
 reproduce: $(STAMP)
-	$(BIN)/tandemarm reproduce
+	$(BIN)/tandemarm reproduce || test $$? -eq 3
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_plant.py

@@ -98,3 +98,22 @@ def test_outputs_of_the_wrong_kind_are_refused_before_the_work(tmp_path, capsys)
         assert info.value.code == 2
         err = capsys.readouterr().err
         assert "--out" in err and match in err, (argv, err)
+
+
+def test_lost_runs_give_exit_status_3_and_are_named(capsys):
+    """A flown run that lost control: exit status 3 (tandemarm.status.LOST), each lost run
+    named on stderr; none lost: 0. lost_runs reads the metrics' limits."""
+    from tandemarm import status
+    from tandemarm.cli import _lost_status
+    from tandemarm.sim.metrics import lost_runs
+
+    ok = {"limits": {"lost_control": False, "lost_control_at_s": None}}
+    bad = {"limits": {"lost_control": True, "lost_control_at_s": 9.19}}
+    metrics = {"2": {"runs": {"random joints": {"bc": ok, "wbc": ok}}},
+               "4": {"runs": {"push up": {"bc": ok}, "push side": {"bc": bad, "wbc": ok}}}}
+    assert lost_runs(metrics) == [("4", "push side", "bc", 9.19)]
+    assert _lost_status("scenario", metrics) == status.LOST == 3
+    err = capsys.readouterr().err
+    assert "1 run lost control" in err and "4 push side bc at 9.19 s" in err
+    metrics["4"]["runs"]["push side"]["bc"] = ok
+    assert _lost_status("scenario", metrics) == status.OK

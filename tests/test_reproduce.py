@@ -71,12 +71,18 @@ def test_reproduce_with_two_processes_writes_everything(tmp_path):
     """The whole job on two worker processes from empty caches: every file, the stage logs
     and times, and the scenario metrics equal to those of the design it wrote, flown again
     in this process (scenario 2, BC and AC)."""
+    from tandemarm import status
+    from tandemarm.sim.metrics import lost_runs
+
     out = tmp_path / "out"
+    (out / "scenarios").mkdir(parents=True)
+    (out / "scenarios" / "scenario_9.parquet").write_bytes(b"an earlier run's")
     env = dict(os.environ, TANDEMARM_CACHE=str(tmp_path / "cache" / "jax"))
     exe = Path(sys.executable).with_name("tandemarm")
     proc = subprocess.run([str(exe), "reproduce", "--out", str(out), "--jobs", "2"], env=env,
                           capture_output=True, text=True, timeout=1500)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    # the paper's controllers lose control in some of seed 0's runs: done, exit status 3
+    assert proc.returncode == status.LOST, proc.stdout[-3000:] + proc.stderr[-3000:]
     for f in ("trim.json", "audit/audit.md", "controller_published.json",
               "controller_ours.json", "controller_ours.composite.json", "controller_wbc.json",
               "scenarios/scenarios.md", "scenarios/metrics_2.json", "scenarios/metrics_4.json",
@@ -88,6 +94,22 @@ def test_reproduce_with_two_processes_writes_everything(tmp_path):
                                       "design-wbc", "scenarios"}
     assert "[scenarios" in proc.stdout and "compiled in" in proc.stdout
     assert "simulated in" in (out / "logs" / "scenarios.log").read_text()
+    # the manifest: every file of this run with its hash, the earlier run's file as stale,
+    # the lost runs those of the metrics files
+    import hashlib
+
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["exit_status"] == status.LOST and set(man["stages"].values()) == {"done"}
+    assert man["stale"] == ["scenarios/scenario_9.parquet"]
+    assert "scenario_9.parquet" in proc.stdout
+    for rel, f in man["files"].items():
+        assert hashlib.sha256((out / rel).read_bytes()).hexdigest() == f["sha256"], rel
+    assert "scenarios/scenarios.md" in man["files"] and "logs/times.json" in man["files"]
+    metrics = {p.stem.removeprefix("metrics_"): json.loads(p.read_text())
+               for p in (out / "scenarios").glob("metrics_*.json")}
+    lost = lost_runs(metrics)
+    assert lost and sorted([r["scenario"], r["run"], r["controller"], r["time_s"]]
+                           for r in man["lost_control"]) == sorted(list(r) for r in lost)
 
     from tandemarm.control.composite import CompositeDesign
     from tandemarm.sim.scenarios import run_scenarios

@@ -292,6 +292,7 @@ def _cmd_design_wbc(args: argparse.Namespace) -> int:
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
+    from tandemarm import status
     from tandemarm.ident.pipeline import identify, write_summary
     from tandemarm.ident.plots import MAIN_PAIRS, plot_frequency_responses, plot_time_validation
     from tandemarm.params import load_params
@@ -304,9 +305,12 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         res = identify(params, seed=args.seed, out=out,
                        progress=lambda msg: print(f"[{time.perf_counter() - t0:6.1f} s] {msg}",
                                                   flush=True))
-    except (SimulationDiverged, ValueError) as exc:
+    except SimulationDiverged as exc:  # a flight diverged or left the hover envelope
+        print(f"tandemarm identify: {exc} (exit status {status.LOST})", file=sys.stderr)
+        return status.LOST
+    except ValueError as exc:
         print(f"tandemarm identify: error: {exc}", file=sys.stderr)
-        return 2
+        return status.BAD_INPUT
     fit = res.fit
     print(f"\nidentified hover model ({fit.theta.size} parameters after stage 2; eq. 18 "
           f"cost per pair, fit range in rad/s)")
@@ -398,7 +402,21 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
                             progress=lambda s: print(f"  {s}", flush=True))
     print(f"simulated in {time.perf_counter() - t0:.1f} s; writing results", flush=True)
     _write_scenarios(results, out)
-    return 0
+    return _lost_status("scenario", {n: r.metrics for n, r in results.items()})
+
+
+def _lost_status(cmd: str, metrics: dict) -> int:
+    """:data:`tandemarm.status.LOST` with the lost runs named on stderr, or OK."""
+    from tandemarm import status
+    from tandemarm.sim.metrics import lost_runs
+
+    lost = lost_runs(metrics)
+    if not lost:
+        return status.OK
+    runs = "; ".join(f"{n} {lab} {c} at {t:.2f} s" for n, lab, c, t in lost)
+    print(f"tandemarm {cmd}: {len(lost)} run{'s' if len(lost) > 1 else ''} lost control "
+          f"(results written; exit status {status.LOST}): {runs}", file=sys.stderr)
+    return status.LOST
 
 
 def _write_scenarios(results: dict, out: Path) -> None:
@@ -652,6 +670,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tandemarm`` command."""
     args = _parser().parse_args(argv)
     _enable_cache()
+    from tandemarm import status
     from tandemarm.control.arm import UnreachableError
     from tandemarm.params import ParameterError
     from tandemarm.sim.integrate import SimulationDiverged
@@ -659,16 +678,26 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return args.fn(args)
-    except (ParameterError, TrimError, UnreachableError, SimulationDiverged, ValueError,
-            OSError) as exc:
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"tandemarm {args.cmd}: interrupted (exit status {status.INTERRUPTED})",
+              file=sys.stderr)
+        return status.INTERRUPTED
+    except SimulationDiverged as exc:
+        if args.debug:
+            raise
+        print(f"tandemarm {args.cmd}: {exc} (exit status {status.LOST})", file=sys.stderr)
+        return status.LOST
+    except (ParameterError, TrimError, UnreachableError, ValueError, OSError) as exc:
         # one line for the user (the what, the field and the allowed range are in the
         # message); --debug shows where
         if args.debug:
             raise
-        what = "" if isinstance(exc, ParameterError | TrimError | UnreachableError |
-                                SimulationDiverged) else f"{type(exc).__name__}: "
+        what = "" if isinstance(exc, ParameterError | TrimError | UnreachableError
+                                ) else f"{type(exc).__name__}: "
         print(f"tandemarm {args.cmd}: error: {what}{exc}", file=sys.stderr)
-        return 2
+        return status.BAD_INPUT
 
 
 if __name__ == "__main__":

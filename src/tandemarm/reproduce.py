@@ -47,7 +47,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["REFERENCE_TRIMS", "STAGES", "default_jobs", "reproduce"]
+from tandemarm.status import FAILED, INTERRUPTED, LOST, OK
+
+__all__ = ["MANIFEST", "REFERENCE_TRIMS", "STAGES", "default_jobs", "reproduce",
+           "write_manifest"]
 
 REFERENCE_TRIMS = (  # (posture [deg], payload [kg]) reported by `reproduce`
     ((0.0, 90.0, 0.0), 0.0),
@@ -131,12 +134,14 @@ def _stage_design_wbc(config: str | None, out: Path, design_queue=None) -> None:
                                        both_models=False))
 
 
-def _stage_scenarios(config: str | None, out: Path, design_queue=None) -> None:
+def _stage_scenarios(config: str | None, out: Path, design_queue=None
+                     ) -> list[tuple[str, str, str, float]]:
     from tandemarm.cli import _write_scenarios
     from tandemarm.control.composite import CompositeDesign, retune_for_l1
     from tandemarm.control.wbc import design_wbc
     from tandemarm.params import load_params
     from tandemarm.sim.controllers import names
+    from tandemarm.sim.metrics import lost_runs
     from tandemarm.sim.scenarios import SCENARIOS, compile_scenarios, run_scenarios
 
     controllers = names()
@@ -162,6 +167,7 @@ def _stage_scenarios(config: str | None, out: Path, design_queue=None) -> None:
     results = run_scenarios(SCENARIOS, params, controllers=controllers, gains="ours",
                             seed=0, noise=True, designs=designs, progress=say)
     _write_scenarios(results, out / "scenarios")
+    return lost_runs({n: r.metrics for n, r in results.items()})
 
 
 _FUNCS: dict[str, Callable[..., Any]] = {
@@ -175,9 +181,30 @@ _FUNCS: dict[str, Callable[..., Any]] = {
 _QUEUE = None  # the design queue of this worker process (set by _worker_init)
 
 
-def _worker_init(queue) -> None:
+#: Seconds between a worker's checks that its parent is alive.
+PARENT_POLL_S = 0.5
+
+
+def _watch_parent(parent: int) -> None:
+    """Exit this worker at once when its parent dies (re-parented: the out-of-memory killer
+    or a SIGKILL took it), instead of running on and writing files nobody asked for."""
+    while True:
+        time.sleep(PARENT_POLL_S)
+        if os.getppid() != parent:
+            os._exit(INTERRUPTED)
+
+
+def _worker_init(queue, parent: int) -> None:
     global _QUEUE
     _QUEUE = queue
+    import signal
+    import threading
+
+    # Ctrl-C reaches the whole process group: the parent cancels and ends the workers, so a
+    # worker ignores SIGINT instead of printing a traceback of its own
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True,
+                     name="parent-watch").start()
     from tandemarm.cli import _enable_cache
 
     _enable_cache()
@@ -194,6 +221,43 @@ def _in_worker(name: str, config: str | None, out: str) -> tuple[Any, float]:
             f.write(traceback.format_exc())
             raise
     return result, time.perf_counter() - t0
+
+
+class _Tee:
+    """A text stream writing to several (the console and a stage's log)."""
+
+    def __init__(self, *streams) -> None:
+        self.streams = streams
+
+    def write(self, s: str) -> int:
+        for st in self.streams:
+            st.write(s)
+        return len(s)
+
+    def flush(self) -> None:
+        for st in self.streams:
+            st.flush()
+
+
+def _serial(config, out: Path, times: dict, failed: dict, results: dict) -> None:
+    """Every stage in this process, one after another, each one's output on the console and
+    in ``logs/<stage>.log``; a failing stage is reported (its traceback in its log) and the
+    next ones still run, as with workers."""
+    import sys
+
+    for name in STAGES:
+        log = out / "logs" / f"{name}.log"
+        t1 = time.perf_counter()
+        with open(log, "w", buffering=1, encoding="utf-8") as f, \
+                contextlib.redirect_stdout(_Tee(sys.stdout, f)):
+            try:
+                results[name] = _FUNCS[name](config, out)
+            except (Exception, SystemExit) as err:  # reported below; Ctrl-C passes
+                f.write(traceback.format_exc())
+                failed[name] = f"{type(err).__name__}: {err}"
+                continue
+        times[name] = time.perf_counter() - t1
+        print(f"[{name}] done in {times[name]:.1f} s", flush=True)
 
 
 class _Tail:
@@ -237,29 +301,98 @@ def reproduce(config: str | None = None, out: str | os.PathLike[str] = "out", *,
     (out / "logs").mkdir(parents=True, exist_ok=True)
     from tandemarm.params import load_params
 
-    load_params(config)  # a bad config fails here, before any worker starts
+    params = load_params(config)  # a bad config fails here, before any worker starts
     t0 = time.perf_counter()
+    started = time.time_ns()
     times: dict[str, float] = {}
     failed: dict[str, str] = {}
-    if jobs == 1:
-        for name in STAGES:
-            t1 = time.perf_counter()
-            _FUNCS[name](config, out)
-            times[name] = time.perf_counter() - t1
-    else:
-        _parallel(config, out, jobs, times, failed)
+    results: dict[str, Any] = {}
+    interrupted = False
+    try:
+        if jobs == 1:
+            _serial(config, out, times, failed, results)
+        else:
+            _parallel(config, out, jobs, times, failed, results)
+    except KeyboardInterrupt:
+        interrupted = True
     total = time.perf_counter() - t0
+    lost = results.get("scenarios") or []
+    stages = {n: ("done" if n in times else f"failed: {failed[n]}" if n in failed
+                  else "interrupted" if interrupted else "not run") for n in STAGES}
+    code = (INTERRUPTED if interrupted else FAILED if failed else LOST if lost else OK)
     (out / "logs" / "times.json").write_text(json.dumps(
         {"jobs": jobs, "cores": os.cpu_count(), "total_s": total, "stages_s": times,
-         "failed": failed}, indent=2))
+         "failed": failed, "interrupted": interrupted}, indent=2))
+    stale = write_manifest(out, started, params, config, stages, code, lost)
     print("stage times [s]: " + ", ".join(f"{k} {v:.1f}" for k, v in times.items()))
+    if stale:
+        print(f"{len(stale)} file(s) under {out}/ are not from this run (listed as stale in "
+              f"{out / MANIFEST}): {', '.join(stale[:5])}{' …' if len(stale) > 5 else ''}")
+    if interrupted:
+        print(f"tandemarm reproduce: interrupted after {total:.1f} s; queued stages "
+              f"cancelled, running ones ended (exit status {INTERRUPTED})")
+        return INTERRUPTED
     if failed:
         for name, err in failed.items():
             print(f"stage {name} FAILED: {err} (log: {out / 'logs' / (name + '.log')})")
-        return 1
+        return FAILED
     print(f"done in {total:.1f} s with {jobs} process"
-          f"{'es' if jobs > 1 else ''}; outputs under {out}/")
-    return 0
+          f"{'es' if jobs > 1 else ''}; outputs under {out}/ ({out / MANIFEST})")
+    if lost:
+        runs = "; ".join(f"{n} {lab} {c} at {t:.2f} s" for n, lab, c, t in lost)
+        print(f"{len(lost)} flown run(s) lost control (scenarios/scenarios.md; exit status "
+              f"{LOST}): {runs}")
+        return LOST
+    return OK
+
+
+#: The manifest of the last run, under the output folder.
+MANIFEST = "manifest.json"
+
+
+def write_manifest(out: Path, started_ns: int, params, config: str | None,
+                   stages: dict[str, str], code: int,
+                   lost: list[tuple[str, str, str, float]]) -> list[str]:
+    """Write ``out/manifest.json``: every file this run wrote (SHA-256, bytes), each stage's
+    status, the exit status, the runs that lost control, the versions, the parameters' hash;
+    files under ``out`` older than the run are listed as ``stale`` (an earlier run's, not
+    rewritten by this one) and their paths returned."""
+    import hashlib
+    import platform
+    from importlib.metadata import PackageNotFoundError, version
+
+    from tandemarm.params import to_dict
+
+    files, stale = {}, []
+    for f in sorted(p for p in out.rglob("*") if p.is_file()):
+        rel = f.relative_to(out).as_posix()
+        if rel == MANIFEST:
+            continue
+        if f.stat().st_mtime_ns < started_ns:
+            stale.append(rel)
+            continue
+        files[rel] = {"sha256": hashlib.sha256(f.read_bytes()).hexdigest(),
+                      "bytes": f.stat().st_size}
+
+    def ver(pkg: str) -> str | None:
+        try:
+            return version(pkg)
+        except PackageNotFoundError:
+            return None
+
+    blob = json.dumps(to_dict(params), sort_keys=True, default=str).encode()
+    manifest = {
+        "started_unix_s": started_ns / 1e9, "finished_unix_s": time.time(),
+        "exit_status": code, "stages": stages, "config": config,
+        "parameters_sha256": hashlib.sha256(blob).hexdigest(),
+        "lost_control": [{"scenario": n, "run": lab, "controller": c, "time_s": t}
+                         for n, lab, c, t in lost],
+        "versions": {"python": platform.python_version(),
+                     **{p: ver(p) for p in ("tandemarm", "jax", "jaxlib", "numpy", "scipy",
+                                            "control", "slycot")}},
+        "files": files, "stale": stale}
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=2))
+    return stale
 
 
 @contextlib.contextmanager
@@ -275,7 +408,8 @@ def _environ(defaults: dict[str, str]):
             os.environ.pop(k, None)
 
 
-def _parallel(config, out: Path, jobs: int, times: dict, failed: dict) -> None:
+def _parallel(config, out: Path, jobs: int, times: dict, failed: dict, results: dict
+              ) -> None:
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # JAX is multithreaded: never fork it
@@ -291,9 +425,10 @@ def _parallel(config, out: Path, jobs: int, times: dict, failed: dict) -> None:
 
     print(f"running {len(STAGES)} stages on {jobs} worker processes; each stage's output: "
           f"{out / 'logs'}/<stage>.log", flush=True)
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
-                               initargs=(queue,))
-    with _environ(_WORKER_THREADS), pool as ex:
+    with _environ(_WORKER_THREADS):
+        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                                 initargs=(queue, os.getpid()))
+    try:
         futs: dict[Future, str] = {ex.submit(_in_worker, n, config, str(out)): n
                                    for n in _PARALLEL_ORDER}
         pending = set(futs)
@@ -306,10 +441,30 @@ def _parallel(config, out: Path, jobs: int, times: dict, failed: dict) -> None:
                 show(name, final=True)
                 err = fut.exception()
                 if err is None:
-                    result, times[name] = fut.result()
+                    results[name], times[name] = fut.result()
                     print(f"[{name:<{width}}] done in {times[name]:.1f} s", flush=True)
                 else:
                     failed[name] = f"{type(err).__name__}: {err}"
-                    result = None
                 if name == "design-ours":
-                    queue.put(result)  # the path of the design, or None: it failed
+                    queue.put(results.get(name))  # the design's path, or None: it failed
+    except BaseException:  # Ctrl-C (or any error here): nothing may run on after us
+        _stop_workers(ex)
+        raise
+    ex.shutdown(wait=True)
+
+
+def _stop_workers(ex: ProcessPoolExecutor, grace_s: float = 2.0) -> None:
+    """Cancel the queued stages and end the running ones: SIGTERM to every worker, SIGKILL
+    to any still alive after ``grace_s``."""
+    import multiprocessing as mp
+
+    ex.shutdown(wait=False, cancel_futures=True)
+    procs = mp.active_children()
+    for p in procs:
+        p.terminate()
+    t_end = time.monotonic() + grace_s
+    for p in procs:
+        p.join(max(0.0, t_end - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)

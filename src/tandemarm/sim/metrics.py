@@ -21,6 +21,7 @@ the kept states, which is what ``f̂`` converges to.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import jax
@@ -35,6 +36,7 @@ __all__ = [
     "compile_per_sample_batch",
     "derived",
     "lost_control",
+    "lost_runs",
     "per_sample_batch",
     "push_response",
     "rmse",
@@ -190,6 +192,19 @@ def lost_control(tr: dict[str, np.ndarray]) -> float | None:
            | (np.degrees(np.abs(x[:, 3:5])).max(axis=1) > LOST_ATTITUDE_DEG)
            | (np.linalg.norm(x[:, 0:3], axis=1) > LOST_DISTANCE_M))
     return float(tr["t"][np.argmax(bad)]) if bad.any() else None
+
+
+def lost_runs(metrics: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, str, float]]:
+    """Every run that lost control (:func:`lost_control`) in ``metrics`` (by scenario, as
+    :func:`scenario_metrics` returns): (scenario, run label, controller, time [s])."""
+    out = []
+    for name, m in metrics.items():
+        for label, per in (m.get("runs") or {}).items():
+            for c, r in per.items():
+                lim = r.get("limits") if isinstance(r, Mapping) else None
+                if lim and lim.get("lost_control"):
+                    out.append((name, label, c, float(lim["lost_control_at_s"])))
+    return out
 
 
 def rmse(e: np.ndarray, axis: int = 0) -> np.ndarray:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from tandemarm.sim.metrics import lost_runs
 from tandemarm.sim.report import get_nested
 
 __all__ = ["CORNERS", "TARGETS", "Target", "corner_params", "render_targets", "run_targets",
@@ -79,11 +80,9 @@ def target_values(metrics: Mapping[str, Mapping[str, Any]], controller: str
     scenarios not present give no entry."""
     out: dict[str, float] = {}
     lost = {"": 0, " moderate": 0}
-    for name, m in metrics.items():
-        for per in (m.get("runs") or {}).values():
-            lim = get_nested(per, controller, "limits")
-            if lim is not None and lim.get("lost_control"):
-                lost[" moderate" if name.endswith("moderate") else ""] += 1
+    for name, _, c, _ in lost_runs(metrics):
+        if c == controller:
+            lost[" moderate" if name.endswith("moderate") else ""] += 1
     out["lost"] = float(lost[""])
     if any(name.endswith("moderate") for name in metrics):
         out["3.3 moderate lost"] = float(lost[" moderate"])
