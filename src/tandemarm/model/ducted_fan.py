@@ -47,6 +47,10 @@ NEWTON_STEPS = 4
 checks it over the envelope."""
 
 _TINY = 1e-12  # [m²/s²] or [N] floors that only act at exactly zero flow (stopped rotors)
+#: [m/s] airspeed components below this count as still air in the inflow angle: atan2's and
+#: the norm's derivatives underflow to NaN or ±inf at |V| ≈ 1e-160 (issue 14); a nanometre
+#: per second changes no force (the still-air branch is the one exact hover takes).
+STILL_AIR = 1e-9
 
 # spin sense of (upper, lower) rotor about +z_b: the upper turns about −z_b (counter-clockwise
 # seen from above), so its drag torque reacts on the body about +z_b: M_z = Q_1 − Q_2 (eq. 12)
@@ -82,9 +86,17 @@ class DuctState(NamedTuple):
     kappa: Array  # edgewise deflection ratio at the lip [-]
 
 
+def _sqrt0(u: Array) -> Array:
+    """√u for u > 0, else 0, with a zero (not infinite) derivative at u ≤ 0: the same values
+    as √max(u, 0), and a Jacobian finite with the rotors stopped in still air."""
+    ok = u > 0.0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, u, 1.0)), 0.0)
+
+
 def _safe_norm2(x: Array, y: Array) -> Array:
+    """|(x, y)|, 0 below :data:`STILL_AIR` (finite derivatives everywhere)."""
     s = x * x + y * y
-    ok = s > 0.0
+    ok = s > STILL_AIR**2
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, s, 1.0)), 0.0)
 
 
@@ -99,7 +111,7 @@ def inflow(params: Params, V_a: Array) -> Inflow:
     u_a, v_a, w_a = V_a[0], V_a[1], V_a[2]
     V_ax = -w_a
     V_h = _safe_norm2(u_a, v_a)
-    moving = (V_h > 0.0) | (V_ax != 0.0)
+    moving = (V_h > 0.0) | (jnp.abs(V_ax) > STILL_AIR)
     alpha = jnp.where(moving, jnp.arctan2(jnp.where(moving, V_ax, 1.0),
                                           jnp.where(moving, V_h, 0.0)), math.pi / 2)
     c = jnp.where(alpha >= 0.0, 1.0, jnp.cos(alpha) ** 2)
@@ -191,7 +203,7 @@ def ducted_fan(params: Params, omega_upper: Array, omega_lower: Array, V_a: Arra
     def disc_flow(P: Array, k: Array, c2: Array) -> Array:
         # (P − k W) W = h U (c2 W² − a0²), U = √(V_h,t² + W²); Newton from the axial root
         C = P + h * a0**2
-        W = 2 * C / (k + jnp.sqrt(k**2 + 4 * h * c2 * jnp.maximum(C, 0.0)) + 1e-12)
+        W = 2 * C / (k + _sqrt0(k**2 + 4 * h * c2 * jnp.maximum(C, 0.0)) + 1e-12)
         for _ in range(NEWTON_STEPS):
             U = jnp.sqrt(fl.Vh_t2 + W**2 + _TINY)
             Tr = P - k * W
@@ -235,7 +247,7 @@ def ducted_fan(params: Params, omega_upper: Array, omega_lower: Array, V_a: Arra
         # physical branch: the smaller root (the lower rotor adds thrust in hover); where the
         # printed system has no real solution (strong climb) the discriminant is floored at 0
         # and the residual says by how much the equations then fail
-        W2 = 2 * qc / (-qb + jnp.sqrt(jnp.maximum(disc, 0.0)) + _TINY)
+        W2 = 2 * qc / (-qb + _sqrt0(disc) + _TINY)
         T2 = P2 - k2 * W2
         T = (1 + kd) * (T1 + T2)
         We = a0 + T / mdot

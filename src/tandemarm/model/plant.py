@@ -81,6 +81,7 @@ class Aero(NamedTuple):
     torque: Array  # (4,) rotor drag torques [N m]
     power: Array  # shaft power of the four rotors [W]
     residual: Array  # (2, 3) momentum-equation residuals of each duct
+    vortex_ring: Array  # (2,) 1 where a duct descends into its own wake (below), else 0
 
 
 def mixer(params: Params, ub: Array) -> tuple[Array, Array]:
@@ -103,7 +104,17 @@ def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) 
     """Ducted fans (4–12), vanes (13–15), fuselage drag and rotor gyroscopic moment.
 
     Returns the force and moment about the vehicle CG in body axes, gravity excluded.
+
+    Rotor speeds below zero are taken as zero: a fixed-pitch rotor on a one-way speed
+    controller does not reverse, a negative command stops it (the momentum model would give a
+    negative speed positive thrust). ``vortex_ring`` flags a duct in axial descent between
+    0.25 and 2 times its hover induced velocity v_h = √(W / (4ρS)) (W the weight of vehicle
+    and arm, shared by two ducts): the vortex-ring and turbulent-wake states, where momentum
+    theory (eqs 8–9) does not hold and the forces are the model's extrapolation (Leishman,
+    *Principles of Helicopter Aerodynamics*, 2nd ed., §2.13; the boundaries are those of an
+    open rotor).
     """
+    omega = jnp.maximum(omega, 0.0)
     phi, theta, psi = x[3], x[4], x[5]
     v, w = x[6:9], x[9:12]
     R = euler_to_rotation(phi, theta, psi)
@@ -115,6 +126,8 @@ def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) 
     Va = v[None, :] + jnp.cross(w[None, :], r_d) - wind_b[None, :]  # eq. (4), duct centres
     Vv = v[None, :] + jnp.cross(w[None, :], r_v) - wind_b[None, :]  # at the vanes
     om_u, om_l = omega[0::2], omega[1::2]
+    weight = (params.vehicle.mass + jnp.sum(params.arm.link_mass)) * params.env.g
+    v_h = jnp.sqrt(weight / (4.0 * params.env.rho * params.duct.disc_area))
 
     def one_duct(ou, ol, va, vv, d, rd, rv):
         st = ducted_fan(params, ou, ol, va)
@@ -125,9 +138,11 @@ def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) 
         F_ram = st.force.at[2].set(0.0)
         Mk = (st.moment + jnp.cross(rd, st.force) + jnp.cross(rv, Fv)
               + jnp.cross(jnp.array([0.0, 0.0, params.duct.z_lip]), F_ram))
-        return Fk, Mk, st.T, jnp.stack([st.Q1, st.Q2]), st.residual
+        vrs = ((va[2] > 0.25 * v_h) & (va[2] < 2.0 * v_h)).astype(va.dtype)
+        return Fk, Mk, st.T, jnp.stack([st.Q1, st.Q2]), st.residual, vrs
 
-    Fk, Mk, thrust, torque, resid = jax.vmap(one_duct)(om_u, om_l, Va, Vv, delta, r_d, r_v)
+    Fk, Mk, thrust, torque, resid, vrs = jax.vmap(one_duct)(om_u, om_l, Va, Vv, delta, r_d,
+                                                            r_v)
     F = jnp.sum(Fk, axis=0)
     M = jnp.sum(Mk, axis=0)
     # gyroscopic moment of the spinning rotors: −ω × Σ J_r s_i Ω_i e_z (spin-up reaction
@@ -139,7 +154,7 @@ def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) 
     Vf = v - wind_b
     F = F - 0.5 * params.env.rho * params.fuselage.drag_area * jnp.abs(Vf) * Vf
     return Aero(jnp.concatenate([F, M]), omega, delta, thrust, torque,
-                jnp.sum(torque * omega), resid)
+                jnp.sum(torque * omega), resid, vrs)
 
 
 def _dynamics(params: Params, x: Array, u: Array, env: Env, joint_mode: str):
