@@ -267,3 +267,50 @@ def test_steady_wind_limits_are_the_edge_of_the_unstalled_trim():
     g = out["gusts"]["light"]
     assert g["sigma_v_m_s"] > 0 and 0 < g["share_beyond"]["rest"] < g["share_beyond"][
         "3.x gripper out"] < 1
+
+
+@slow
+def test_downward_gripper_force_trims_as_a_payload():
+    """A steady downward force m g on the gripper and a payload m held at the gripper load
+    the vehicle alike (same force at the same point): the two hover trims agree, inputs,
+    attitude and joint holding torques; a force up lowers the thrust instead."""
+    q = np.radians([20.0, 80.0, -60.0])
+    m = 0.2
+    g = float(P.env.g)
+    pushed = hover_trim(P, q, f_ee=np.array([0.0, 0.0, m * g]))
+    carried = hover_trim(P, q, payload=m)
+    np.testing.assert_allclose(pushed.ub, carried.ub, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(pushed.x[3:5], carried.x[3:5], atol=1e-11)
+    np.testing.assert_allclose(pushed.joint_torque, carried.joint_torque, atol=1e-9)
+    up = hover_trim(P, q, f_ee=np.array([0.0, 0.0, -m * g]))
+    assert up.ub[0] < hover_trim(P, q).ub[0] < pushed.ub[0]
+
+
+@slow
+def test_push_limit_is_the_edge_of_the_unstalled_trim():
+    """audit.push_limits: the side push just below the nominal limit is trimmed with the vanes
+    inside the window, just above it is not; a lighter vehicle with the larger duct share
+    (less exit flow, a smaller window) holds less, a heavier one more."""
+    import math
+
+    from tandemarm.audit import push_limits
+    from tandemarm.control.allocation import stall_angle
+    from tandemarm.sim.scenarios import PUSHES
+
+    out = push_limits(P, resolution=0.05)
+    window = math.degrees(stall_angle(P)) - 1.0
+    side = dict(PUSHES)["push side"]
+    rows = {r["case"]: r for r in out["cases"]}
+    f = rows["nominal"]["limit_N"]["push side"]
+    assert 0.5 < f < out["cases"][0]["limit_N"]["push up"]
+    q = np.radians(out["posture_deg"])
+    below = hover_trim(P, q, f_ee=(f - 0.01) * np.asarray(side))
+    assert np.degrees(np.abs(below.delta)).max() <= window and not below.limits
+    try:
+        above = hover_trim(P, q, f_ee=(f + 0.06) * np.asarray(side))
+        assert np.degrees(np.abs(above.delta)).max() > window or above.limits
+    except TrimError:
+        pass
+    weak, heavy = rows["mass -10 %, k_duct +20 %"], rows["mass +10 %, k_duct -20 %"]
+    assert weak["window_edge_Nm"] < rows["nominal"]["window_edge_Nm"] < heavy["window_edge_Nm"]
+    assert weak["limit_N"]["push side"] < f < heavy["limit_N"]["push side"]

@@ -11,7 +11,9 @@ Three parts, each a pure function returning plain data (the CLI renders them):
 * :func:`roll_authority` — the vanes' roll moment against deflection and side wind, and the
   arm's static roll moment over Table 2's joint ranges (docs/paper-audit.md C6);
 * :func:`steady_wind_limits` — the largest steady side and head wind the vehicle can hover
-  in with its vanes unstalled (docs/wbc.md, scenario 3.3).
+  in with its vanes unstalled (docs/wbc.md, scenario 3.3);
+* :func:`push_limits` — the largest steady force on the gripper it can hold in scenario 4's
+  posture, for the nominal vehicle and the model errors that change the vanes' window.
 
 docs/paper-audit.md is kept by hand; every number it quotes under "tandemarm audit" is
 recomputed here.
@@ -24,8 +26,8 @@ import numpy as np
 from tandemarm import published
 from tandemarm.control.analysis import hinf_norm, loop_margins, spectral_abscissa
 
-__all__ = ["VARIANTS", "printed_controller_checks", "render_markdown", "roll_authority",
-           "steady_wind_limits"]
+__all__ = ["VARIANTS", "printed_controller_checks", "push_limits", "render_markdown",
+           "roll_authority", "steady_wind_limits"]
 
 VARIANTS = ("printed", "swap_columns_13", "swap_rows_13")
 
@@ -168,7 +170,84 @@ def roll_authority(params, *, grid: int = 41, samples: int = 20000, seed: int = 
     out["trim_over_level_median"] = float(np.median(mt[ms > 0.1] / ms[ms > 0.1]))
     out["governor_limit_Nm"] = gov_lim
     out["steady_wind"] = steady_wind_limits(params)
+    out["push"] = push_limits(params)
     return out
+
+
+def _holds(params, q, window_deg: float, **trim_kw) -> tuple[bool, float, float]:
+    """Whether the hover trim of posture ``q`` with ``trim_kw`` (``wind``, ``f_ee``) exists
+    with every actuator within its limits and every vane inside ±``window_deg``; its roll and
+    pitch [deg] (NaN when there is none)."""
+    import math
+
+    from tandemarm.trim import TrimError, hover_trim
+
+    try:
+        tr = hover_trim(params, q, **trim_kw)
+    except TrimError:
+        return False, math.nan, math.nan
+    ok = (not tr.limits) and float(np.degrees(np.abs(tr.delta)).max()) <= window_deg
+    return ok, math.degrees(tr.x[3]), math.degrees(tr.x[4])
+
+
+def _bisect(holds, v_max: float, resolution: float) -> float:
+    """The largest v in [0, v_max] with ``holds(v)`` (to ``resolution``; monotone)."""
+    lo, hi = 0.0, v_max
+    if holds(hi):
+        return hi
+    while hi - lo > resolution:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if holds(mid) else (lo, mid)
+    return lo
+
+
+def push_limits(params, *, f_max: float = 6.0, resolution: float = 0.02,
+                margin_deg: float = 1.0) -> dict:
+    """The largest steady force [N] on the gripper the vehicle holds, in place, in scenario
+    4's posture (the gripper at its first point, the joints held), for each of scenario 4's
+    push directions: the hover trim with that force on the gripper
+    (:func:`tandemarm.trim.hover_trim`, ``f_ee``) exists with every vane inside the unstalled
+    window (``margin_deg`` below the lift peak) and every actuator within its limits;
+    bisection to ``resolution`` over [0, ``f_max``].
+
+    For the nominal vehicle and the four corners of mass ±10 % and k_duct ±20 % of the
+    robustness check (:data:`tandemarm.sim.targets.CORNERS`): those two set the exit flow and
+    so the vanes' moment; inertia and k_t do not enter a hover trim. With each, the vanes'
+    roll moment at the window's edge (hover, arm at rest) [N m].
+    """
+    import itertools
+    import math
+
+    import jax.numpy as jnp
+
+    from tandemarm.control import allocation as al
+    from tandemarm.control.arm import inverse_kinematics
+    from tandemarm.sim.scenarios import EE_POINTS, PUSH_FORCE, PUSHES
+    from tandemarm.sim.targets import CORNERS, corner_params
+    from tandemarm.trim import hover_trim
+
+    window = math.degrees(al.stall_angle(params)) - margin_deg
+    q = inverse_kinematics(params.arm, np.asarray(EE_POINTS[0], float),
+                           np.asarray(params.arm.q0, float))
+    cases = [("nominal", {})] + [
+        (f"mass {100 * sm * CORNERS['vehicle.mass']:+.0f} %, k_duct "
+         f"{100 * sk * CORNERS['duct.k_duct']:+.0f} %",
+         {"vehicle.mass": sm, "duct.k_duct": sk})
+        for sm, sk in itertools.product((-1, 1), repeat=2)]
+    rows = []
+    for label, signs in cases:
+        p = corner_params(params, signs)
+        wm = al.wrench_model(p, hover_trim(p), stall_margin_deg=margin_deg)
+        edge = float(abs(al.vanes(p, wm, -wm.alpha_lim, jnp.asarray(1.0),
+                                  jnp.asarray(0.0))[1][0]))
+        row = {"case": label, "signs": signs, "window_edge_Nm": edge, "limit_N": {}}
+        for name, d in PUSHES:
+            row["limit_N"][name] = _bisect(
+                lambda f, d=d, p=p: _holds(p, q, window, f_ee=f * np.asarray(d, float))[0],
+                f_max, resolution)
+        rows.append(row)
+    return {"window_deg": window, "posture_deg": np.degrees(q).round(1).tolist(),
+            "gripper_b_m": list(EE_POINTS[0]), "force_N": PUSH_FORCE, "cases": rows}
 
 
 def steady_wind_limits(params, *, v_max: float = 10.0, resolution: float = 0.05,
@@ -192,7 +271,6 @@ def steady_wind_limits(params, *, v_max: float = 10.0, resolution: float = 0.05,
     from tandemarm.env.wind import dryden_scales
     from tandemarm.model import multibody as mb
     from tandemarm.sim.scenarios import GUST_ALTITUDE, _ee_path
-    from tandemarm.trim import TrimError, hover_trim
 
     window = math.degrees(al.stall_angle(params)) - margin_deg
     path, q_path = _ee_path(params, 2500, 0.01)
@@ -200,12 +278,7 @@ def steady_wind_limits(params, *, v_max: float = 10.0, resolution: float = 0.05,
     postures = {"rest": np.asarray(params.arm.q0, float), "3.x gripper out": q_path[k, 0:3]}
 
     def holds(q, w) -> tuple[bool, float, float]:
-        try:
-            tr = hover_trim(params, q, wind=w)
-        except TrimError:
-            return False, math.nan, math.nan
-        ok = (not tr.limits) and float(np.degrees(np.abs(tr.delta)).max()) <= window
-        return ok, math.degrees(tr.x[3]), math.degrees(tr.x[4])
+        return _holds(params, q, window, wind=w)
 
     rows = []
     for name, q in postures.items():
@@ -217,12 +290,7 @@ def steady_wind_limits(params, *, v_max: float = 10.0, resolution: float = 0.05,
                 w = np.zeros(3)
                 w[axis] = sign * v
                 return w
-            lo, hi = 0.0, v_max
-            if holds(q, wind(hi))[0]:
-                lo = hi
-            while hi - lo > resolution:
-                mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if holds(q, wind(mid))[0] else (lo, mid)
+            lo = _bisect(lambda v, q=q, wind=wind: holds(q, wind(v))[0], v_max, resolution)
             _, phi, theta = holds(q, wind(lo))
             row[label] = {"wind_m_s": lo, "roll_deg": phi, "pitch_deg": theta,
                           "at_search_bound": lo >= v_max}
@@ -291,6 +359,23 @@ def _render_authority(a: dict) -> list[str]:
             L.append(f"Dryden {sev} at {sw['gust_altitude_m']:g} m: σ_v = "
                      f"{g['sigma_v_m_s']:.2f} m/s; a Gaussian side gust is beyond the limits "
                      f"{share} of the time.")
+        L.append("")
+    if "push" in a:
+        pu = a["push"]
+        names = list(pu["cases"][0]["limit_N"])
+        L += [f"Largest steady force on the gripper the vehicle holds in place, in scenario "
+              f"4's posture ({pu['posture_deg']}°, gripper at {pu['gripper_b_m']} m in Σb), "
+              f"with every vane inside the unstalled window (±{pu['window_deg']:.2f}°) and "
+              f"every actuator within its limits (hover trim with the force, bisection); "
+              f"scenario 4 pushes with {pu['force_N']:g} N. The mass and k_duct errors of "
+              "the robustness corners change the vanes' window (inertia and k_t do not enter "
+              "a hover trim):", "",
+              "| vehicle | vanes' roll moment at the window's edge (N m) | "
+              + " | ".join(f"{n} (N)" for n in names) + " |",
+              "|---|---|" + "---|" * len(names)]
+        for r in pu["cases"]:
+            L.append(f"| {r['case']} | {r['window_edge_Nm']:.3f} | "
+                     + " | ".join(f"{r['limit_N'][n]:.2f}" for n in names) + " |")
         L.append("")
     return L
 

@@ -44,23 +44,26 @@ class Trim:
     limits: tuple[str, ...]  # actuator limits the trim exceeds (empty when within all)
 
 
-def point_jacobians(params: Params, x, u, payload, wind=None):
+def point_jacobians(params: Params, x, u, payload, wind=None, f_ee=None):
     """(ẋ, aerodynamic breakdown, joint torques [N m], ∂ẋ/∂x (18, 18), ∂ẋ/∂u (18, 7)) of the
     plant at state ``x`` and input ``u`` (joints held by their servos, "prescribed" mode, a
-    steady ``wind`` (3,) [m/s, earth frame], default none, grasped ``payload`` [kg]); exact
+    steady ``wind`` (3,) [m/s, earth frame], default none, a steady force ``f_ee`` (3,) [N,
+    earth frame] on the gripper, default none, grasped ``payload`` [kg]); exact
     forward-mode Jacobians.
 
     One compiled function serves the Newton steps of :func:`hover_trim` (whose residual
     Jacobian is a sub-block) and the hover linearisation of eqs 16–17
     (:func:`tandemarm.linearize.linearize_hover`).
     """
-    return _point_jacobians(params, x, u, payload,
-                            jnp.zeros(3) if wind is None else jnp.asarray(wind, dtype=float))
+    def vec(v):
+        return jnp.zeros(3) if v is None else jnp.asarray(v, dtype=float)
+
+    return _point_jacobians(params, x, u, payload, vec(wind), vec(f_ee))
 
 
 @jax.jit
-def _point_jacobians(params: Params, x, u, payload, wind):
-    env = Env(wind, payload)
+def _point_jacobians(params: Params, x, u, payload, wind, f_ee):
+    env = Env(wind, payload, f_ee)
 
     def f(xx, uu):
         out = plant_details(params, xx, uu, env, "prescribed")
@@ -108,11 +111,13 @@ def _limits(params: Params, omega: np.ndarray, delta: np.ndarray, tau: np.ndarra
 
 
 def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0, *,
-               tol: float = 1e-12, max_iter: int = 50, wind=None) -> Trim:
+               tol: float = 1e-12, max_iter: int = 50, wind=None, f_ee=None) -> Trim:
     """Hover trim for arm posture ``q`` [rad] (default: initial posture) and ``payload`` [kg].
 
     With a steady ``wind`` (3,) [m/s, earth frame] it is the trim that holds position in that
-    wind (heading 0): the tilt and the vanes that balance the wind's force and moments.
+    wind (heading 0): the tilt and the vanes that balance the wind's force and moments. With
+    a steady force ``f_ee`` (3,) [N, earth frame] on the gripper (a contact, scenario 4) it
+    is the trim that holds position against it, the joints held by their servos.
 
     A trim that needs more than an actuator can give (rotor speed, vane angle, joint torque)
     is still returned, with the exceeded limits named in ``Trim.limits``.
@@ -154,7 +159,8 @@ def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0
     for it in range(1, max_iter + 1):
         x[3], x[4] = z[4], z[5]
         u[0:4] = z[0:4]
-        xdot, aero, tau, jx, ju = point_jacobians(params, x.copy(), u.copy(), pl, wind)
+        xdot, aero, tau, jx, ju = point_jacobians(params, x.copy(), u.copy(), pl, wind,
+                                                   f_ee)
         # residual: body accelerations; unknowns z = [u_b, φ, θ]
         r = np.asarray(xdot)[6:12]
         J = np.hstack([np.asarray(ju)[6:12, 0:4], np.asarray(jx)[6:12, 3:5]])
