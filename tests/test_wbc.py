@@ -191,6 +191,33 @@ def test_governor_reshapes_an_untrimmable_posture_and_passes_a_feasible_one(para
     assert devs[-1] < 1e-9  # back to the reference once it is feasible again
 
 
+def test_governor_holds_its_edge_when_the_limit_moves_a_little(params, design):
+    """A governed posture on the limit's edge stays put when the (online) limit falls by
+    less than RETREAT_TOL, and retreats towards the rest posture at the catch-up speed
+    when it falls by more (the retreat lost the vehicle when any change triggered it)."""
+    lim = float(design.governor_limit)
+    q0 = jnp.asarray(params.arm.q0)
+    far = jnp.asarray([0.0, math.radians(5.0), 0.0])
+    ts = 0.01
+    step = jax.jit(lambda s, r, m: gov.governor_step(params, s, q0, r, jnp.asarray(0.0), m,
+                                                     jnp.asarray(2.0), ts))
+    ref = jnp.concatenate([far, jnp.zeros(6)])
+    state = gov.GovState(q0, jnp.asarray(True))
+    for _ in range(400):  # to the edge
+        state, _, _ = step(state, ref, jnp.asarray(lim))
+    edge = np.asarray(state.g)
+    m_edge = abs(float(gov.trim_roll_moment(params, state.g)[0]))
+    assert 0.97 * lim < m_edge <= lim + 1e-9
+    small = 1.0 - 0.5 * gov.RETREAT_TOL
+    s1, _, _ = step(state, ref, jnp.asarray(lim * small))
+    np.testing.assert_allclose(np.asarray(s1.g), edge, atol=1e-12)  # held, not thrown back
+    s2, _, _ = step(state, ref, jnp.asarray(lim * (1.0 - 2.0 * gov.RETREAT_TOL)))
+    moved = np.asarray(s2.g) - edge
+    toward = np.asarray(q0) - edge
+    assert float(moved @ toward) > 0  # towards the rest posture
+    np.testing.assert_allclose(np.abs(moved).max(), 2.0 * ts, rtol=1e-6)  # at catch-up speed
+
+
 # ------------------------------------------------------------------ gripper, plant, loop
 
 
@@ -391,3 +418,24 @@ def test_heading_turns_and_the_arm_keeps_the_gripper(params):
     assert np.degrees(np.abs(tr["x"][:, 5]).max()) > 70.0
     e0, e1 = base["ee_error"]["max_norm_m"], turned["ee_error"]["max_norm_m"]
     assert e1 < 0.01 and e1 < 1.3 * e0, (e0, e1)
+
+
+@pytest.mark.slow
+def test_contact_raises_the_arm_stiffness_and_the_push_moves_the_gripper_less(params):
+    """Scenario 4 (seed 0, noise on): with the task-mode bandwidth raised by the joint
+    observer's contact torque (default, 15 → 20 rad/s) every push displaces the gripper less
+    than with it held at 15 rad/s (``arm_omega_contact=15``), the side push by ≥ 15 %
+    (a static push deflects a PID-held joint ∝ 1/ω²: (15/20)² = 0.56)."""
+    from tandemarm.sim.scenarios import run_scenarios
+
+    def pushes(gains):
+        d = {"wbc": design_wbc(params, gains=gains_with(gains))}
+        m = run_scenarios(["4"], params, controllers=("wbc",), seed=0, noise=True,
+                          designs=d)["4"].metrics["push"]
+        return {k: v["wbc"]["max_displacement_m"] for k, v in m.items()}
+
+    stiff, held = pushes([]), pushes(["arm_omega_contact=15"])
+    for k in held:
+        assert stiff[k] < held[k], (k, stiff[k], held[k])
+    assert stiff["push side"] < 0.85 * held["push side"]
+    assert max(stiff.values()) < 0.02  # the issue's bound, seed 0

@@ -21,9 +21,10 @@ so that when the requested posture becomes feasible again the arm returns to it 
 not in one sample. λ_k is found by bisection (``BISECTIONS`` steps); the segment is one
 sample long, so a moment that is not monotone along the line from the rest posture cannot
 make the governed reference jump (a projection along that longer line did, by half the
-range, and lost the vehicle). Where g_{k−1} itself has become infeasible (a payload grasped,
-say) the governor moves it towards the rest posture q₀ (arm hanging straight down, zero
-moment) at the catch-up speed instead.
+range, and lost the vehicle). Where g_{k−1} itself has become infeasible, beyond
+(1 + ``RETREAT_TOL``) M_lim (a payload grasped, or the online limit lowered), the governor
+moves it towards the rest posture q₀ (arm hanging straight down, zero moment) at the
+catch-up speed instead.
 
 While g_k = q_k the reference passes unchanged with its own q̇, q̈; otherwise the governed
 velocity is the step over the sample and the acceleration zero. The scenarios report the
@@ -61,6 +62,10 @@ __all__ = ["BISECTIONS", "GovState", "governor_init", "governor_step", "static_m
            "trim_roll_moment"]
 
 BISECTIONS = 10
+#: A governed posture counts as infeasible, and retreats, only beyond (1 + this) × the limit:
+#: the governor leaves its posture on the limit's edge, and an online limit that moves by a
+#: fraction of a per cent must not throw it into retreat (that lost the vehicle, docs/wbc.md).
+RETREAT_TOL = 0.02
 
 
 def static_moment(params: Params, q: Array, payload: Array | float = 0.0) -> Array:
@@ -116,11 +121,16 @@ def governor_step(params: Params, state: GovState, q0: Array, qref: Array, paylo
     q = qref[0:3]
     prev = jnp.where(state.started, state.g, q)
 
-    def ok(z):
-        return jnp.abs(trim_roll_moment(params, z, payload)[0]) <= m_lim
+    def moment(z):
+        return jnp.abs(trim_roll_moment(params, z, payload)[0])
 
-    # an infeasible previous posture (payload grasped) retreats towards the rest posture
-    target = jnp.where(ok(prev), q, q0)
+    def ok(z):
+        return moment(z) <= m_lim
+
+    # an infeasible previous posture (payload grasped, the limit lowered) retreats towards
+    # the rest posture
+    ok_prev = moment(prev) <= m_lim * (1.0 + RETREAT_TOL)
+    target = jnp.where(ok_prev, q, q0)
     dq = target - prev
     cap = (jnp.abs(qref[3:6]) + v_catch) * ts
     lam_cap = jnp.min(jnp.where(jnp.abs(dq) > cap, cap / jnp.maximum(jnp.abs(dq), 1e-12),
@@ -130,7 +140,7 @@ def governor_step(params: Params, state: GovState, q0: Array, qref: Array, paylo
         mid = 0.5 * (lo + hi)
         good = ok(prev + mid * dq)
         lo, hi = jnp.where(good, mid, lo), jnp.where(good, hi, mid)
-    lam = jnp.where(ok(prev + lam_cap * dq) | ~ok(prev), lam_cap, lo)
+    lam = jnp.where(ok(prev + lam_cap * dq) | ~ok_prev, lam_cap, lo)
     g = prev + lam * dq
     dev = jnp.linalg.norm(g - q)
     passing = dev < 1e-9

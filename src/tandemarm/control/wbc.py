@@ -105,7 +105,11 @@ class WbcGains:
     roll_max_deg: float = 15.0  # roll command bound (the vanes' authority, docs/wbc.md)
     pitch_max_deg: float = 25.0  # pitch command bound
     integral_max: float = 2.0  # m/s² (position) and rad/s² (heading): |K_i ∫e| bound
-    arm_omega: float = 15.0
+    arm_omega: float = 15.0  # joint mode
+    arm_omega_task: float = 15.0  # task mode (20: scenario 4's push met, 3.3 worse; docs/wbc.md)
+    arm_omega_contact: float = 20.0  # task mode under a contact the joint observer sees
+    contact_torque: float = 0.3  # N m, the observer's torque at which it is fully raised
+    contact_yield_tau: float = 0.2  # s, low-pass of the roll shortfall that withdraws it
     arm_zeta: float = 1.0
     arm_integral_ratio: float = 5.0
     joint_dob: bool = True  # cancel the joints' disturbance torque (contacts)
@@ -117,10 +121,14 @@ class WbcGains:
     stall_margin_deg: float = 1.0  # vane window below the polar's lift peak
     governor_margin: float = 0.85  # static roll moment ≤ this × the vanes' moment at the window
     governor_catch_up: float = 2.0  # rad/s, the governed reference's return speed
+    governor_online: bool = True  # the limit follows the window at the thrust flown
+    governor_tau: float = 2.0  # s, low-pass of that thrust (the hover's, not a manoeuvre's)
     wind_aware: bool = True  # the vane window follows the observer's lateral airspeed
     arm_feedforward: bool = True  # the arm's motion in the whole-body RNEA (off: arm at rest)
     lateral_accel_share: float = 0.5  # measured (1) or desired (0) lateral accel. in the moments
-    lateral_accel_filtered: bool = False  # the measured share low-passed (tau_base_accel)
+    lateral_accel_filtered: bool = False  # joint mode: the measured share low-passed
+    #   (tau_base_accel; true: joint mode's margins met, a robustness corner lost; docs/wbc.md)
+    lateral_accel_filtered_task: bool = False  # the same in task mode
     observer: bool = True  # the disturbance observer's estimate is used (off: zero)
     # heading into the wind (task mode): the heading that puts the least of the wind's and
     # the arm's static moment on the weak roll axis (docs/wbc.md, "Heading into the wind");
@@ -357,6 +365,14 @@ class WbcParams(NamedTuple):
     arm_kp: Array  # (3,)
     arm_kd: Array
     arm_ki: Array
+    arm_kp_task: Array  # (3,) the same in task mode
+    arm_kd_task: Array
+    arm_ki_task: Array
+    arm_kp_contact: Array  # (3,) task mode under a contact
+    arm_kd_contact: Array
+    arm_ki_contact: Array
+    contact_torque: Array  # N m
+    a_yield: Array
     a_dob: Array  # filter coefficients Ts/(τ + Ts)
     a_tilt: Array
     a_acc: Array
@@ -370,12 +386,16 @@ class WbcParams(NamedTuple):
     qd_max: Array
     qdd_max: Array
     lateral_drag: Array
-    gov_limit: Array
+    gov_limit: Array  # N m, the limit at the design's hover (the start, and offline)
     gov_catch: Array
+    gov_margin: Array  # -, the limit's share of the window's edge
+    gov_online: Array  # 1: the limit follows the window at the thrust flown
+    a_gov: Array
     wind_aware: Array
     arm_ff: Array  # 1: the arm's motion enters the vehicle's inverse dynamics
     lat_share: Array  # weight of the measured lateral acceleration in the moments
-    lat_filt: Array  # 1: that measured acceleration low-passed (τ_base_accel)
+    lat_filt: Array  # 1: that measured acceleration low-passed (τ_base_accel), joint mode
+    lat_filt_task: Array  # the same in task mode
     dob_on: Array  # 1: the disturbance observer's estimate is used
     hw_on: Array  # 1: heading into the wind (task mode only)
     hw_gain: Array  # 1/s
@@ -406,6 +426,8 @@ def wbc_params(design: WbcDesign) -> WbcParams:
     from tandemarm.control.arm import ct_gains
 
     arm_kp, arm_kd, arm_ki = ct_gains(g.arm_omega, g.arm_zeta, g.arm_integral_ratio)
+    arm_t = ct_gains(g.arm_omega_task, g.arm_zeta, g.arm_integral_ratio)
+    arm_c = ct_gains(g.arm_omega_contact, g.arm_zeta, g.arm_integral_ratio)
     ts = float(design.ts)
     coef = lambda tau: f(ts / (tau + ts))  # noqa: E731
     return WbcParams(
@@ -414,7 +436,10 @@ def wbc_params(design: WbcDesign) -> WbcParams:
         ref_gamma=f(design.ref_gamma), ref_omega=f(np.asarray(g.ref_omega, float)), kp=f(kp),
         kd=f(kd), ki=f(ki), att_k_angle=f(k_angle), att_k_rate=f(k_rate),
         att_brake=f(g.att_brake), pitch_accel=f(g.pitch_accel), arm_kp=arm_kp, arm_kd=arm_kd,
-        arm_ki=arm_ki, a_dob=coef(g.tau_dob), a_tilt=coef(g.tau_tilt),
+        arm_ki=arm_ki, arm_kp_task=arm_t[0], arm_kd_task=arm_t[1], arm_ki_task=arm_t[2],
+        arm_kp_contact=arm_c[0], arm_kd_contact=arm_c[1], arm_ki_contact=arm_c[2],
+        contact_torque=f(g.contact_torque), a_yield=coef(g.contact_yield_tau),
+        a_dob=coef(g.tau_dob), a_tilt=coef(g.tau_tilt),
         a_acc=coef(g.tau_base_accel), a_jdob=coef(g.tau_joint_dob),
         joint_dob=f(1.0 if g.joint_dob else 0.0), roll_max=f(math.radians(g.roll_max_deg)),
         pitch_max=f(math.radians(g.pitch_max_deg)),
@@ -422,9 +447,12 @@ def wbc_params(design: WbcDesign) -> WbcParams:
         qd_max=f(g.arm_speed_share * float(model.joint.speed_max)),
         qdd_max=f(g.arm_accel_max), lateral_drag=f(design.lateral_drag),
         gov_limit=f(design.governor_limit), gov_catch=f(g.governor_catch_up),
+        gov_margin=f(g.governor_margin), gov_online=f(1.0 if g.governor_online else 0.0),
+        a_gov=coef(g.governor_tau),
         wind_aware=f(1.0 if g.wind_aware else 0.0),
         arm_ff=f(1.0 if g.arm_feedforward else 0.0), lat_share=f(g.lateral_accel_share),
         lat_filt=f(1.0 if g.lateral_accel_filtered else 0.0),
+        lat_filt_task=f(1.0 if g.lateral_accel_filtered_task else 0.0),
         dob_on=f(1.0 if g.observer else 0.0),
         hw_on=f(1.0 if g.heading_into_wind else 0.0), hw_gain=f(g.heading_gain),
         a_hw=coef(g.heading_tau), hw_f2=f(g.heading_gate_force ** 2),
@@ -451,6 +479,8 @@ class WbcState(NamedTuple):
     wind_axis: Array  # (2,) [N²] low-passed doubled-angle vector of the horizontal force
     cost_axis: Array  # (2,) [-] low-passed doubled-angle vector of the heading's cost
     psi_off: Array  # rad, heading offset into the wind
+    fz_slow: Array  # N, the thrust request low-passed (τ_governor): the hover's thrust
+    roll_short: Array  # -, low-passed share of samples the vanes fell short in roll
     started: Array
 
 
@@ -459,7 +489,7 @@ def wbc_init(wp: WbcParams) -> WbcState:
     z3, z4, z6 = jnp.zeros(3), jnp.zeros(4), jnp.zeros(6)
     return WbcState(jnp.zeros((4, 3)), z4, z3, z6, z6, jnp.asarray(0.0), wp.wm.ub0, z3, z6,
                     z3, z3, gov.governor_init(), jnp.zeros(2), jnp.zeros(2),
-                    jnp.asarray(0.0), jnp.asarray(False))
+                    jnp.asarray(0.0), wp.wm.Fz0, jnp.asarray(0.0), jnp.asarray(False))
 
 
 def _wrap(a):
@@ -630,14 +660,34 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     q_plan = jnp.where(hw > 0.5, q_plan, q_ref)
     q_task = _gripper_reference(wp, xh, acc_f, ee_ref, q_plan)
     qr = jnp.where(ee_mode > 0.5, q_task, q_ref)
-    gst, qr, gov_dev = gov.governor_step(m, state.gov, wp.q0, qr, payload, wp.gov_limit,
+    # the governor's limit online: the margin × the window's edge (the smaller side, no
+    # wind, no pitch differential) at the hover's thrust (the request low-passed, last
+    # sample), never above the design's. Less exit flow (a lighter vehicle needs less
+    # thrust) narrows the window and the limit with it (docs/wbc.md)
+    win0 = al.vane_window(m, wp.wm, state.fz_slow, 0.0)
+    gov_lim = jnp.where(wp.gov_online > 0.5, jnp.minimum(
+        wp.gov_limit, wp.gov_margin * jnp.minimum(-win0.m_lo, win0.m_hi)), wp.gov_limit)
+    gst, qr, gov_dev = gov.governor_step(m, state.gov, wp.q0, qr, payload, gov_lim,
                                          wp.gov_catch, ts)
     hh = 0.5 * ts  # ZOH compensation: evaluate at the middle of the held sample
     q_m = q + hh * qd
     q_r = qr[0:3] + hh * qr[3:6] + 0.5 * hh * hh * qr[6:9]
     qd_r = qr[3:6] + hh * qr[6:9]
     ea = q_r - q_m
-    qdd_cmd = qr[6:9] + wp.arm_kd * (qd_r - qd) + wp.arm_kp * ea + wp.arm_ki * state.arm_integ
+    # the arm's gains and the lateral filter per mode; in task mode the bandwidth rises
+    # towards the contact one with the joint observer's torque (a push: docs/wbc.md)
+    task = ee_mode > 0.5
+    # (withdrawn while the vanes fall short in roll: a push the vehicle cannot hold is
+    # better given way to at the gripper than passed to the vehicle)
+    c = (jnp.clip(jnp.linalg.norm(state.tau_ext) / wp.contact_torque, 0.0, 1.0)
+         * (1.0 - state.roll_short))
+    kp_a = jnp.where(task, wp.arm_kp_task + c * (wp.arm_kp_contact - wp.arm_kp_task),
+                     wp.arm_kp)
+    kd_a = jnp.where(task, wp.arm_kd_task + c * (wp.arm_kd_contact - wp.arm_kd_task),
+                     wp.arm_kd)
+    ki_a = jnp.where(task, wp.arm_ki_task + c * (wp.arm_ki_contact - wp.arm_ki_task),
+                     wp.arm_ki)
+    qdd_cmd = qr[6:9] + kd_a * (qd_r - qd) + kp_a * ea + ki_a * state.arm_integ
     # ---- required force for the desired acceleration, with the arm as commanded
     a_des = a_cmd[0:3]
     vdot_des = R.T @ a_des - jnp.cross(w, v_b)
@@ -651,7 +701,8 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     # last sample stands in (docs/wbc.md: with v̇_des the arm hanging below is "accelerated"
     # sideways in a gust by a roll moment the vehicle never needs, which spends the vanes
     # and lost the vehicle in light turbulence)
-    a_lat = wp.lat_filt * acc_f[0:2] + (1.0 - wp.lat_filt) * acc[0:2]
+    lf = jnp.where(task, wp.lat_filt_task, wp.lat_filt)
+    a_lat = lf * acc_f[0:2] + (1.0 - lf) * acc[0:2]
     vdot_exp = jnp.concatenate([wp.lat_share * a_lat + (1.0 - wp.lat_share) * jnp.clip(
         vdot_des[0:2], -g * jnp.tan(wp.pitch_max), g * jnp.tan(wp.pitch_max)), vdot_des[2:3]])
     W1e = mb.rnea(m, q, nu_ff, jnp.concatenate([vdot_exp, jnp.zeros(3), qdd_ff]), g_b,
@@ -708,6 +759,10 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     M_req = M_base + Mm[3:6, 3:6] @ wdot_des
     Fz_req = W1[2] + Mm[2, 3:6] @ wdot_des - d_hat[2]  # along the current body z
     alloc = al.allocate(m, wp.wm, Fz_req, M_req, v_exit)
+    fz_slow = jnp.where(started, state.fz_slow + wp.a_gov * (Fz_req - state.fz_slow),
+                        wp.wm.Fz0)
+    roll_short = jnp.where(started, state.roll_short + wp.a_yield * (
+        (jnp.abs(alloc.short[1]) > 0.01).astype(float) - state.roll_short), 0.0)
     # ---- joint torques: whole-body RNEA with the measured base acceleration
     # joint disturbance observer: the torque the measured joint acceleration (difference of
     # the encoder rates) needs beyond the last command's — contact forces, the servos' own
@@ -735,8 +790,9 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     arm_wind = (jnp.abs(tau_u) > tmax) & (ea * tau_u > 0)
     arm_integ = state.arm_integ + jnp.where(arm_wind, 0.0, ts * ea)
     new = WbcState(ref, integ, arm_integ, d_hat, d_slow, v_air, alloc.ub, qdd_ach, acc_f,
-                   qd, tau_ext, gst, wind_axis, cost_axis, psi_off, jnp.asarray(True))
+                   qd, tau_ext, gst, wind_axis, cost_axis, psi_off, fz_slow,
+                   roll_short, jnp.asarray(True))
     return new, {"u_b": alloc.ub, "tau_cmd": tau, "gov_dev": gov_dev,
                  "alloc_short": alloc.short, "d_hat": d_hat, "att_des": att_des,
-                 "q_des": qr[0:3], "v_air": v_air, "psi_off": psi_off,
+                 "q_des": qr[0:3], "v_air": v_air, "psi_off": psi_off, "gov_lim": gov_lim,
                  "roll_budget": jnp.stack([M_req[0], win.m_lo, win.m_hi, M_base[0]])}

@@ -54,7 +54,7 @@ def estimator_block() -> Block:
 
 _WBC_IN = ("xh", "acc", "p_ref", "q_ref", "ee_ref", "ee_mode", "payload_est")
 _WBC_OUT = ("u_b", "tau_cmd", "gov_dev", "alloc_short", "d_hat", "att_des", "q_des", "v_air",
-            "psi_off",
+            "psi_off", "gov_lim",
             "roll_budget")
 
 
