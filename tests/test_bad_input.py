@@ -151,3 +151,23 @@ def test_debug_shows_the_traceback(tmp_path):
     f.write_text("[env]\ng = 0.0\n")
     with pytest.raises(ParameterError, match=r"env\.g"):
         main(["--debug", "trim", "--config", str(f)])
+
+
+@pytest.mark.parametrize("argv", [["scenario", "1"], ["design-wbc"], ["targets", "--seeds", "0"],
+                                  ["design", "--model", "ours", "--starts", "1"], ["identify"],
+                                  ["reproduce"]])
+def test_a_vehicle_that_cannot_hover_within_its_limits_is_refused_before_the_work(
+        tmp_path, capsys, argv):
+    """Rotor speeds capped below the hover speed: every command that designs or flies stops
+    at the trim with one line naming the exceeded limit and the fields to check, exit 2
+    (``tandemarm trim`` reports such a trim instead)."""
+    cfg = tmp_path / "slow_rotors.toml"
+    cfg.write_text("[mixer]\nomega_max = 300.0\nomega_min = 100.0\n")
+    out = tmp_path / "out"
+    assert main([*argv, "--config", str(cfg), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "exceeds the actuator limits" in err and "rpm outside" in err, err
+    assert "mixer.omega_min/omega_max" in err
+    assert not (out / "scenarios").exists() and not list(tmp_path.glob("out/*.json"))
+    assert main(["trim", "--config", str(cfg), "--json"]) == 0  # reported, not refused
+

@@ -186,6 +186,9 @@ def _cmd_design(args: argparse.Namespace) -> int:
         from tandemarm.params import load_params
 
         params = load_params(args.config)
+        from tandemarm.trim import require_flyable
+
+        require_flyable(params)
         if args.model == "calibrated":
             from tandemarm.calibrate import calibrate
 
@@ -265,6 +268,9 @@ def _cmd_design_wbc(args: argparse.Namespace) -> int:
 
     out = Path(args.out)  # not a folder: checked by the parser, before minutes of work
     params = load_params(args.config)
+    from tandemarm.trim import require_flyable
+
+    require_flyable(params)  # an impossible trim stops here, not after minutes
     t0 = time.perf_counter()
     print("designing tandemarm's whole-body controller ...", flush=True)
     des = design_wbc(params, progress=lambda s: print(f"  {s}", flush=True))
@@ -300,6 +306,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     params = load_params(args.config)
+    from tandemarm.trim import require_flyable
+
+    require_flyable(params)  # an impossible trim stops here, not after minutes
     t0 = time.perf_counter()
     try:
         res = identify(params, seed=args.seed, out=out,
@@ -392,6 +401,9 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
                          f"{', '.join(SCENARIOS)} or all")
     controllers = _controllers(args.controller, "scenario")
     params = load_params(args.config)
+    from tandemarm.trim import require_flyable
+
+    require_flyable(params)  # an impossible trim stops here, not after minutes
     designs = _wbc_designs(args, params, controllers, "scenario")
     out = Path(args.out)
     t0 = time.perf_counter()
@@ -489,6 +501,9 @@ def _cmd_targets(args: argparse.Namespace) -> int:
                          f"{bad or 'none'}; allowed {', '.join(SCENARIOS)} (comma-separated) "
                          "or all")
     params = load_params(args.config)
+    from tandemarm.trim import require_flyable
+
+    require_flyable(params)  # an impossible trim stops here, not after minutes
     designs = _wbc_designs(args, params, controllers, "targets")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -300,8 +300,10 @@ def reproduce(config: str | None = None, out: str | os.PathLike[str] = "out", *,
     out = Path(out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
     from tandemarm.params import load_params
+    from tandemarm.trim import require_flyable
 
     params = load_params(config)  # a bad config fails here, before any worker starts
+    require_flyable(params)  # and a vehicle that cannot hover within its limits
     t0 = time.perf_counter()
     started = time.time_ns()
     times: dict[str, float] = {}

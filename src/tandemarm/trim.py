@@ -17,7 +17,7 @@ from tandemarm.model.ducted_fan import ducted_fan
 from tandemarm.model.plant import Env, hover_state, plant_details
 from tandemarm.params import Params
 
-__all__ = ["Trim", "TrimError", "hover_trim", "point_jacobians"]
+__all__ = ["Trim", "TrimError", "hover_trim", "point_jacobians", "require_flyable"]
 
 
 class TrimError(RuntimeError):
@@ -193,3 +193,18 @@ def hover_trim(params: Params, q: np.ndarray | None = None, payload: float = 0.0
                 delta=np.asarray(aero.delta), thrust=np.asarray(aero.thrust),
                 power=float(aero.power), joint_torque=np.asarray(tau), residual=res,
                 iterations=it, payload=float(payload))
+
+
+def require_flyable(params: Params) -> Trim:
+    """The hover trim at the initial posture, refused (:class:`TrimError`) when it exceeds an
+    actuator limit: a vehicle that cannot hover within its rotor speeds, vane travel and
+    joint torques cannot be designed for or flown, so the commands that do either stop here,
+    before minutes of work (issue 14). ``tandemarm trim`` reports such a trim instead."""
+    tr = hover_trim(params)
+    if tr.limits:
+        raise TrimError("the hover trim at the initial posture exceeds the actuator limits: "
+                        + "; ".join(tr.limits) + " (check vehicle.mass, arm.link_mass, the "
+                        "mixer's limits mixer.omega_min/omega_max/delta_max_deg and "
+                        "joint.torque_max)")
+    return tr
+
