@@ -218,8 +218,6 @@ def push_limits(params, *, f_max: float = 6.0, resolution: float = 0.02,
     import itertools
     import math
 
-    import jax.numpy as jnp
-
     from tandemarm.control import allocation as al
     from tandemarm.control.arm import inverse_kinematics
     from tandemarm.sim.scenarios import EE_POINTS, PUSH_FORCE, PUSHES
@@ -238,8 +236,7 @@ def push_limits(params, *, f_max: float = 6.0, resolution: float = 0.02,
     for label, signs in cases:
         p = corner_params(params, signs)
         wm = al.wrench_model(p, hover_trim(p), stall_margin_deg=margin_deg)
-        edge = float(abs(al.vanes(p, wm, -wm.alpha_lim, jnp.asarray(1.0),
-                                  jnp.asarray(0.0))[1][0]))
+        edge = al.window_edge_moment(p, wm)
         row = {"case": label, "signs": signs, "window_edge_Nm": edge, "limit_N": {}}
         for name, d in PUSHES:
             row["limit_N"][name] = _bisect(

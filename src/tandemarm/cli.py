@@ -420,12 +420,12 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
 def _lost_status(cmd: str, metrics: dict) -> int:
     """:data:`tandemarm.status.LOST` with the lost runs named on stderr, or OK."""
     from tandemarm import status
-    from tandemarm.sim.metrics import lost_runs
+    from tandemarm.sim.metrics import describe_lost, lost_runs
 
     lost = lost_runs(metrics)
     if not lost:
         return status.OK
-    runs = "; ".join(f"{n} {lab} {c} at {t:.2f} s" for n, lab, c, t in lost)
+    runs = describe_lost(lost)
     print(f"tandemarm {cmd}: {len(lost)} run{'s' if len(lost) > 1 else ''} lost control "
           f"(results written; exit status {status.LOST}): {runs}", file=sys.stderr)
     return status.LOST

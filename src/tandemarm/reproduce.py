@@ -341,7 +341,9 @@ def reproduce(config: str | None = None, out: str | os.PathLike[str] = "out", *,
     print(f"done in {total:.1f} s with {jobs} process"
           f"{'es' if jobs > 1 else ''}; outputs under {out}/ ({out / MANIFEST})")
     if lost:
-        runs = "; ".join(f"{n} {lab} {c} at {t:.2f} s" for n, lab, c, t in lost)
+        from tandemarm.sim.metrics import describe_lost
+
+        runs = describe_lost(lost)
         print(f"{len(lost)} flown run(s) lost control (scenarios/scenarios.md; exit status "
               f"{LOST}): {runs}")
         return LOST

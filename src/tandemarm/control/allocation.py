@@ -57,7 +57,8 @@ from tandemarm.model.vanes import vane_force, vane_polar
 from tandemarm.params import Params
 
 __all__ = ["Allocation", "VaneWindow", "WrenchModel", "allocate", "model_wrench",
-           "stall_angle", "vane_moment_curve", "vane_window", "vanes", "wrench_model"]
+           "stall_angle", "vane_moment_curve", "vane_window", "vanes", "window_edge_moment",
+           "wrench_model"]
 
 
 @dataclass(frozen=True)
@@ -175,6 +176,13 @@ def _window_at(params: Params, wm: WrenchModel, r: Array, dp: Array, v_exit: Arr
     lo, hi = jnp.where(lo > hi, mid, lo), jnp.where(lo > hi, mid, hi)
     return VaneWindow(lo, hi, vanes(params, wm, hi, r, v_exit, dp)[1][0],
                       vanes(params, wm, lo, r, v_exit, dp)[1][0], r)
+
+
+def window_edge_moment(params: Params, wm: WrenchModel) -> float:
+    """|roll moment| [N m] of both ducts' vanes at the unstalled window's edge (deflection
+    α_lim), at the wrench model's hover collective, no wind, no pitch differential."""
+    return float(abs(vanes(params, wm, -wm.alpha_lim, jnp.asarray(1.0),
+                           jnp.asarray(0.0))[1][0]))
 
 
 def vane_window(params: Params, wm: WrenchModel, Fz_req: Array, v_exit: Array | float = 0.0,

@@ -108,7 +108,8 @@ class WbcGains:
     arm_omega: float = 15.0  # joint mode
     arm_omega_task: float = 15.0  # task mode (20: scenario 4's push met, 3.3 worse; docs/wbc.md)
     arm_omega_contact: float = 20.0  # task mode under a contact the joint observer sees
-    contact_torque: float = 0.3  # N m, the observer's torque at which it is fully raised
+    contact_torque: float = 0.3  # N m, the observer's torque at which it is fully raised:
+    #   chosen (not tuned) as half of what 2 N (scenario 4's push) makes on a 0.3 m lever
     contact_yield_tau: float = 0.2  # s, low-pass of the roll shortfall that withdraws it
     arm_zeta: float = 1.0
     arm_integral_ratio: float = 5.0
@@ -298,8 +299,8 @@ def design_wbc(params: Params | None = None, *, gains: WbcGains | None = None,
     lat_total = float((Fy(h) - Fy(-h)) / (2 * h))
     lat = lat_total - float((Fy_vanes(h) - Fy_vanes(-h)) / (2 * h))
     # governor: the vanes' roll moment at the window's edge (hover, no wind), × the margin
-    m_edge = al.vanes(params, wm, -wm.alpha_lim, jnp.asarray(1.0), jnp.asarray(0.0))[1][0]
-    limit = float(gains.governor_margin * abs(float(m_edge)))
+    m_edge = al.window_edge_moment(params, wm)
+    limit = float(gains.governor_margin * m_edge)
     phi, gam = _reference_models(gains.ref_omega, ts)
     ep = est.estimator_params(params, ts)
     des = WbcDesign(

@@ -35,6 +35,7 @@ __all__ = [
     "LOST_DISTANCE_M",
     "compile_per_sample_batch",
     "derived",
+    "describe_lost",
     "lost_control",
     "lost_runs",
     "per_sample_batch",
@@ -205,6 +206,11 @@ def lost_runs(metrics: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, 
                 if lim and lim.get("lost_control"):
                     out.append((name, label, c, float(lim["lost_control_at_s"])))
     return out
+
+
+def describe_lost(lost: list[tuple[str, str, str, float]]) -> str:
+    """:func:`lost_runs`' runs in one line: "scenario run controller at t s; …"."""
+    return "; ".join(f"{n} {lab} {c} at {t:.2f} s" for n, lab, c, t in lost)
 
 
 def rmse(e: np.ndarray, axis: int = 0) -> np.ndarray:
