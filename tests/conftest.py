@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+from hypothesis import settings
 
 import tandemarm
+
+# Property tests draw the same examples on every run (a red CI must be reproducible, and one
+# that passed must stay green); HYPOTHESIS_PROFILE=explore draws fresh ones to hunt for edges.
+settings.register_profile("default", derandomize=True)
+settings.register_profile("explore", derandomize=False, max_examples=1000)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
 @pytest.fixture(scope="session")

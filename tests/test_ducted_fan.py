@@ -30,7 +30,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import tandemarm
-from tandemarm.model.ducted_fan import SPIN, blade_element, ducted_fan, inflow
+from tandemarm.model.ducted_fan import SPIN, STILL_AIR, blade_element, ducted_fan, inflow
 
 REL = 1e-10  # agreement of the independent recomputation
 RES = 1e-9  # |residual| bound of the solver
@@ -58,14 +58,23 @@ def ref_inflow(p, V):
     u, v, w = V[..., 0], V[..., 1], V[..., 2]
     a0 = -w
     Vh = np.hypot(u, v)
-    Vm = np.sqrt(Vh**2 + a0**2)
-    alpha = np.where(Vm > 0, np.arctan2(a0, Vh), np.pi / 2)
+    # still air (the model's documented convention, STILL_AIR): an edgewise speed below a
+    # nanometre per second counts as zero and the inflow angle as +90°; the edgewise flow at
+    # the rotor is then the limit of cos α_t / cos α at α → ±90°: 1 − k_t in still air or
+    # climb, 1 in descent (c = cos²α → 0 there)
+    still_h = Vh <= STILL_AIR
+    still = still_h & (np.abs(a0) <= STILL_AIR)
+    Vh_m = np.where(still_h, 0.0, Vh)
+    Vm = np.sqrt(Vh_m**2 + a0**2)
+    alpha = np.where(still, np.pi / 2, np.arctan2(a0, Vh_m))
     c = np.where(alpha >= 0, 1.0, np.cos(alpha) ** 2)
     alpha_t = alpha + p.duct.k_t * (np.pi / 2 - alpha) * c
     with np.errstate(invalid="ignore", divide="ignore"):
         eu = np.where(Vh > 0, u / np.where(Vh > 0, Vh, 1.0), 0.0)
         ev = np.where(Vh > 0, v / np.where(Vh > 0, Vh, 1.0), 0.0)
-    return a0, Vm * np.sin(alpha_t), Vm * np.cos(alpha_t), eu, ev
+    kappa_axis = np.where(a0 < -STILL_AIR, 1.0, 1 - p.duct.k_t)
+    Vh_t = np.where(still_h, kappa_axis * Vh, Vm * np.cos(alpha_t))
+    return a0, Vm * np.sin(alpha_t), Vh_t, eu, ev
 
 
 def ref_bem_thrust(p, Omega, W, Vh_t):
@@ -265,6 +274,8 @@ def test_inflow_against_deflection_law(params):
     rng = np.random.default_rng(7)
     V = rng.normal(size=(400, 3)) * 5
     V[:5] = [[0, 0, -3], [0, 0, 3], [4, 0, 0], [0, -4, 0], [0, 0, 0]]
+    # below STILL_AIR edgewise: still air, climb and descent (a CI run found the first)
+    V[5:8] = [[0, 1e-10, 0], [1e-10, 0, -3], [0, -1e-10, 3]]
     fl = jax.jit(jax.vmap(lambda v: inflow(params, v)))(V)
     a0, Vax_t, Vh_t, eu, ev = ref_inflow(params, V)
     np.testing.assert_allclose(np.asarray(fl.V_ax), a0, rtol=0, atol=0)
