@@ -33,6 +33,7 @@ import scipy  # noqa: E402
 from tandemarm import published as pub  # noqa: E402
 from tandemarm.control import hinf  # noqa: E402
 from tandemarm.control.analysis import loop_margins  # noqa: E402
+from tandemarm.control.composite import design_inner  # noqa: E402
 
 
 def _c(z) -> list:
@@ -100,7 +101,7 @@ def main() -> None:
 
     # ---------------------------------------------------------------- the design
     t0 = time.perf_counter()
-    r = hinf.design_paper_controller(weights, n_starts=args.starts, seed=args.seed,
+    r = design_inner(None, None, weights, n_starts=args.starts, seed=args.seed,
                                      max_iter=args.max_iter, hinfsyn_check=True)
     wall = time.perf_counter() - t0
     L = hinf.loop_transfer(Ar, Br, Cr, r.Kb[:, keep], r.Kf, input_names=pub.INPUT_NAMES)

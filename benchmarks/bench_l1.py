@@ -71,7 +71,7 @@ def main() -> None:
     ap.add_argument("--integrator", default="implicit", choices=["implicit", "semi_implicit"])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--hinf", action="store_true",
-                    help="also record the figures for design_paper_controller (slow)")
+                    help="also record the figures for composite.design_inner (slow)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "l1.json"))
     args = ap.parse_args()
 
@@ -156,10 +156,10 @@ def main() -> None:
     results["figures_printed_gains"] = _figures(d)
     if args.hinf:
         from tandemarm import published as pub
-        from tandemarm.control.hinf import design_paper_controller
+        from tandemarm.control.composite import design_inner
 
         t0 = time.perf_counter()
-        res = design_paper_controller(n_starts=3)
+        res = design_inner(n_starts=3)
         dh = l1.design(l1.inner_loop(pub.A, pub.B, pub.C, res.Kb, res.Kf,
                                      drop_states=("psi",)))
         results["figures_hinf_design"] = _figures(dh)

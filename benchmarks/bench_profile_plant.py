@@ -5,7 +5,7 @@ on the carry, so nothing is hoisted), all parts compiled first and then timed in
 of ``--repeat`` (the machine is shared: compare rows of one run, not across runs). "kernels" is
 the number of fused XLA kernels in the compiled program (``compiled.as_text()``), which sets the
 single-trajectory time when XLA runs kernel by kernel. With tandemarm's XLA:CPU option (on by
-default, :mod:`tandemarm._xla`) these small scans compile as one function and the figures are
+default, :mod:`tandemarm.xla`) these small scans compile as one function and the figures are
 arithmetic; run with ``TANDEMARM_XLA_SMALL_LOOP=0`` for the kernel-by-kernel figures. Nothing
 is asserted, nothing is written.
 

@@ -13,7 +13,7 @@ a table and writes ``benchmarks/results/scenarios.json``; nothing is asserted.
 
 Side by side in the same run, a child process repeats the closed-loop-alone cases with
 tandemarm's XLA:CPU option off (``TANDEMARM_XLA_SMALL_LOOP=0``: every loop runs kernel by
-kernel, :mod:`tandemarm._xla`); the option is set per process, so it cannot be toggled in one.
+kernel, :mod:`tandemarm.xla`); the option is set per process, so it cannot be toggled in one.
 
     python benchmarks/bench_scenarios.py [--repeat 2] [--threads 1] [--loop-only]
 """
@@ -60,7 +60,7 @@ def main() -> None:
                     help="only the closed-loop-alone cases (no end-to-end scenarios)")
     ap.add_argument("--json", help=argparse.SUPPRESS)  # the child's rows go here
     args = ap.parse_args()
-    from tandemarm._xla import small_loop_bytes
+    from tandemarm.xla import small_loop_bytes
 
     off_rows = []
     if small_loop_bytes() is not None and not args.json:
@@ -68,7 +68,7 @@ def main() -> None:
             path = os.path.join(tmp, "rows.json")
             env = dict(os.environ, TANDEMARM_XLA_SMALL_LOOP="0")
             # drop the option this process's import added, keep any other XLA flags
-            from tandemarm._xla import SMALL_LOOP_BYTES, SMALL_LOOP_OPTION
+            from tandemarm.xla import SMALL_LOOP_BYTES, SMALL_LOOP_OPTION
 
             ours = f"--xla_backend_extra_options={SMALL_LOOP_OPTION}={SMALL_LOOP_BYTES}"
             env["XLA_FLAGS"] = env.get("XLA_FLAGS", "").replace(ours, "").strip()

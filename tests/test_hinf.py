@@ -9,6 +9,7 @@ import pytest
 from tandemarm import published as pub
 from tandemarm.control import hinf
 from tandemarm.control.analysis import spectral_abscissa
+from tandemarm.control.composite import design_inner
 
 KEEP = [0, 1, 2, 3, 4, 5, 6, 7]  # the paper's states without psi
 
@@ -113,7 +114,7 @@ def test_objective_gradient_with_pole_penalty_active():
 # ----------------------------------------------------------------------------- synthesis
 @pytest.fixture(scope="module")
 def paper_design():
-    return hinf.design_paper_controller(n_starts=3, seed=0, max_iter=150)
+    return design_inner(n_starts=3, seed=0, max_iter=150)
 
 
 @pytest.mark.slow

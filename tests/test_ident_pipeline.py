@@ -415,7 +415,7 @@ def test_pipeline_end_to_end_on_a_short_flight(short_run, tmp_path):
     summary = json.loads(path.read_text())
     assert summary["J_ave"] == pytest.approx(fit.J_ave)
     assert summary["tic"] == pytest.approx(res.tic)
-    assert set(summary["J_pairs"]) == {f"{o}/{i}" for o, i in fit.pairs}
+    assert set(summary["J_pairs"]) == {f"{o}|{i}" for o, i in fit.pairs}  # files.jsonable
 
 
 @pytest.mark.slow

@@ -53,9 +53,9 @@ def test_closed_loop_matches_interconnect(gains):
 
 @pytest.mark.slow
 def test_tuned_pd_on_the_hinf_design_is_within_bounds():
-    from tandemarm.control.hinf import design_paper_controller
+    from tandemarm.control.composite import design_inner
 
-    r = design_paper_controller(n_starts=2)
+    r = design_inner(n_starts=2)
     Kb, Kf = r.Kb, r.Kf
     printed = outer_closed_loop(pub.A, pub.B, pub.C, Kb, Kf, pub.PD_KP, pub.PD_KD)
     tuned = tune_pd(pub.A, pub.B, pub.C, Kb, Kf)

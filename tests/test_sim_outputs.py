@@ -15,8 +15,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from tandemarm.published import PAPER_CLAIMS
 from tandemarm.sim import figures, io, report
-from tandemarm.sim.scenarios import PAPER_CLAIMS, RunSpec, Scenario, ScenarioResult
+from tandemarm.sim.scenarios import RunSpec, Scenario, ScenarioResult
 
 TS = 0.05  # s
 N = 160  # samples (8 s)
@@ -101,10 +102,12 @@ def _result(name: str, params, *, diverge_ac: bool = False) -> ScenarioResult:
     metrics (:func:`tandemarm.sim.metrics.scenario_metrics`)."""
     from tandemarm.sim.metrics import scenario_metrics
 
+    info: dict = {"seed": 0, "note": (1, 2)}
     if name == "1":
         specs, axes = [], []
-        for i, (ax, amp) in enumerate((("x", 1.0), ("y", 1.0), ("z", -1.0),
-                                       ("psi", math.radians(30.0)))):
+        steps = (("x", 1.0), ("y", 1.0), ("z", -1.0), ("psi", math.radians(30.0)))
+        info.update(steps=list(steps), step_time_s=1.0)  # as build_scenario writes them
+        for i, (ax, amp) in enumerate(steps):
             p = np.zeros((N, 4))
             p[np.arange(N) * TS >= 1.0, i] = amp
             specs.append(_spec(f"{ax} step", N, p))
@@ -112,8 +115,7 @@ def _result(name: str, params, *, diverge_ac: bool = False) -> ScenarioResult:
     else:
         label = "random joints" if name == "2" else "end effector"
         specs, axes = [_spec(label, N, ee=name.startswith("3"))], [None]
-    sc = Scenario(name, f"synthetic scenario {name}", N * TS, tuple(specs), {"seed": 0,
-                                                                             "note": (1, 2)})
+    sc = Scenario(name, f"synthetic scenario {name}", N * TS, tuple(specs), info)
     traj = {}
     for j, (spec, ax) in enumerate(zip(specs, axes, strict=True)):
         traj[(spec.label, "bc")] = _traj(spec, 10 * j, step_axis=ax)

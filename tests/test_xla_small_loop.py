@@ -1,4 +1,4 @@
-"""The XLA:CPU option set on import (tandemarm._xla): a single closed-loop run is compiled as
+"""The XLA:CPU option set on import (tandemarm.xla): a single closed-loop run is compiled as
 one function, a batch is not, and both give the same trajectory."""
 
 from __future__ import annotations
@@ -6,33 +6,33 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tandemarm import _xla
+from tandemarm import xla
 
-_FLAG = f"--xla_backend_extra_options={_xla.SMALL_LOOP_OPTION}={_xla.SMALL_LOOP_BYTES}"
+_FLAG = f"--xla_backend_extra_options={xla.SMALL_LOOP_OPTION}={xla.SMALL_LOOP_BYTES}"
 
 
 def test_configure_adds_the_option_once_and_respects_the_user():
     env: dict[str, str] = {}
-    _xla.configure(env)
+    xla.configure(env)
     assert env["XLA_FLAGS"] == _FLAG
-    assert _xla.small_loop_bytes(env) == _xla.SMALL_LOOP_BYTES
-    _xla.configure(env)  # a second import changes nothing
+    assert xla.small_loop_bytes(env) == xla.SMALL_LOOP_BYTES
+    xla.configure(env)  # a second import changes nothing
     assert env["XLA_FLAGS"] == _FLAG
     env = {"XLA_FLAGS": "--xla_cpu_enable_fast_math=false"}
-    _xla.configure(env)
+    xla.configure(env)
     assert env["XLA_FLAGS"] == "--xla_cpu_enable_fast_math=false " + _FLAG
     mine = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=64"
     env = {"XLA_FLAGS": mine}
-    _xla.configure(env)
-    assert env["XLA_FLAGS"] == mine and _xla.small_loop_bytes(env) == 64
+    xla.configure(env)
+    assert env["XLA_FLAGS"] == mine and xla.small_loop_bytes(env) == 64
     env = {"TANDEMARM_XLA_SMALL_LOOP": "0"}
-    _xla.configure(env)
-    assert "XLA_FLAGS" not in env and _xla.small_loop_bytes(env) is None
+    xla.configure(env)
+    assert "XLA_FLAGS" not in env and xla.small_loop_bytes(env) is None
 
 
 def test_the_option_is_in_effect_in_this_process():
-    assert _xla.small_loop_bytes() == _xla.SMALL_LOOP_BYTES
-    assert _xla.in_effect()
+    assert xla.small_loop_bytes() == xla.SMALL_LOOP_BYTES
+    assert xla.in_effect()
 
 
 def test_option_set_after_jax_started_is_reported_not_in_effect():
@@ -44,7 +44,7 @@ def test_option_set_after_jax_started_is_reported_not_in_effect():
     import sys
 
     code = ("import jax.numpy as jnp; jnp.ones(2) + 1; import tandemarm; "
-            "from tandemarm import _xla; print(_xla.in_effect())")
+            "from tandemarm import xla; print(xla.in_effect())")
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS",)}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, check=True).stdout.split()

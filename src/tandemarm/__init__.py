@@ -3,12 +3,12 @@
 Importing the package enables JAX's float64 mode: every computation in the
 simulation loop runs in double precision (see docs/model.md). It also sets one XLA:CPU
 option in ``XLA_FLAGS`` (unless you set your own): a single simulation loop is compiled as
-one function, 3–6× faster per sample (:mod:`tandemarm._xla`).
+one function, 3–6× faster per sample (:mod:`tandemarm.xla`).
 """
 
-from tandemarm import _xla
+from tandemarm import xla
 
-_xla.configure()
+xla.configure()
 
 import jax  # noqa: E402
 

@@ -21,10 +21,33 @@ recomputed here.
 
 from __future__ import annotations
 
+import itertools
+import math
+
+import control
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from tandemarm import published
+from tandemarm.control import allocation as al
 from tandemarm.control.analysis import hinf_norm, loop_margins, spectral_abscissa
+from tandemarm.control.arm import inverse_kinematics
+from tandemarm.control.governor import static_moment, trim_roll_moment
+from tandemarm.control.wbc import WbcGains
+from tandemarm.env.wind import dryden_scales
+from tandemarm.model import multibody as mb
+from tandemarm.model.plant import Env, aero_wrench, mixer
+from tandemarm.sim.scenarios import (
+    EE_POINTS,
+    GUST_ALTITUDE,
+    JOINT_MARGIN_DEG,
+    PUSH_FORCE,
+    PUSHES,
+    ee_path,
+)
+from tandemarm.sim.targets import CORNERS, corner_params
+from tandemarm.trim import TrimError, hover_trim
 
 __all__ = ["VARIANTS", "printed_controller_checks", "push_limits", "render_markdown",
            "roll_authority", "steady_wind_limits"]
@@ -37,8 +60,6 @@ def _sorted(ev: np.ndarray) -> np.ndarray:
 
 
 def _variant_checks(variant: str) -> dict:
-    import control
-
     A, B, C, Kb = published.A, published.B, published.C, published.KB
     Kf = published.kf_variant(variant)
     Kx = Kb + Kf @ C
@@ -99,15 +120,6 @@ def roll_authority(params, *, grid: int = 41, samples: int = 20000, seed: int = 
       uniformly, ``samples`` points) whose static roll moment exceeds the vanes' peak and the
       whole-body controller's governor limit.
     """
-    import math
-
-    import jax
-    import jax.numpy as jnp
-
-    from tandemarm.control import allocation as al
-    from tandemarm.control.governor import static_moment, trim_roll_moment
-    from tandemarm.sim.scenarios import JOINT_MARGIN_DEG
-
     d = np.linspace(-25.0, 25.0, 2001)
     We, kappa = al._trim_exit_flow(params)
     curve = al.vane_moment_curve(params, d, We=We)
@@ -118,9 +130,6 @@ def roll_authority(params, *, grid: int = 41, samples: int = 20000, seed: int = 
            "stall_deg": math.degrees(al.stall_angle(params)), "wind": []}
     # with a lateral wind: the roll moment of the whole aerodynamics (the ducts' momentum
     # drag at the inlet lip and the vanes in the deflected exit flow) over the travel
-    from tandemarm.model.plant import Env, aero_wrench, mixer
-    from tandemarm.trim import hover_trim
-
     tr = hover_trim(params)
     x = jnp.asarray(tr.x)
     ub0 = np.asarray(tr.ub, float)
@@ -155,8 +164,6 @@ def roll_authority(params, *, grid: int = 41, samples: int = 20000, seed: int = 
     m5 = math.radians(JOINT_MARGIN_DEG)
     S = rng.uniform(lo + m5, hi - m5, size=(samples, 3))
     ms = np.abs(np.asarray(mom(jnp.asarray(S), 0.0)))
-    from tandemarm.control.wbc import WbcGains
-
     gov_lim = WbcGains().governor_margin * float(abs(al.vane_moment_curve(
         params, np.array([-math.degrees(a_lim)]), We=We)[0]))
     out["scenario2_range_beyond_peak"] = float(np.mean(ms > out["peak_Nm"]))
@@ -178,10 +185,6 @@ def _holds(params, q, window_deg: float, **trim_kw) -> tuple[bool, float, float]
     """Whether the hover trim of posture ``q`` with ``trim_kw`` (``wind``, ``f_ee``) exists
     with every actuator within its limits and every vane inside ±``window_deg``; its roll and
     pitch [deg] (NaN when there is none)."""
-    import math
-
-    from tandemarm.trim import TrimError, hover_trim
-
     try:
         tr = hover_trim(params, q, **trim_kw)
     except TrimError:
@@ -215,15 +218,6 @@ def push_limits(params, *, f_max: float = 6.0, resolution: float = 0.02,
     so the vanes' moment; inertia and k_t do not enter a hover trim. With each, the vanes'
     roll moment at the window's edge (hover, arm at rest) [N m].
     """
-    import itertools
-    import math
-
-    from tandemarm.control import allocation as al
-    from tandemarm.control.arm import inverse_kinematics
-    from tandemarm.sim.scenarios import EE_POINTS, PUSH_FORCE, PUSHES
-    from tandemarm.sim.targets import CORNERS, corner_params
-    from tandemarm.trim import hover_trim
-
     window = math.degrees(al.stall_angle(params)) - margin_deg
     q = inverse_kinematics(params.arm, np.asarray(EE_POINTS[0], float),
                            np.asarray(params.arm.q0, float))
@@ -262,15 +256,8 @@ def steady_wind_limits(params, *, v_max: float = 10.0, resolution: float = 0.05,
     scenario's height and the share of time a Gaussian side gust (zero mean, σ_v) is beyond
     the posture's limit on either side.
     """
-    import math
-
-    from tandemarm.control import allocation as al
-    from tandemarm.env.wind import dryden_scales
-    from tandemarm.model import multibody as mb
-    from tandemarm.sim.scenarios import GUST_ALTITUDE, _ee_path
-
     window = math.degrees(al.stall_angle(params)) - margin_deg
-    path, q_path = _ee_path(params, 2500, 0.01)
+    path, q_path = ee_path(params, 2500, 0.01)
     k = int(np.argmax(np.abs(path[:, 1])))
     postures = {"rest": np.asarray(params.arm.q0, float), "3.x gripper out": q_path[k, 0:3]}
 

@@ -41,7 +41,7 @@ class HoverModel:
 
     def to_statespace(self):
         """The model as a ``control.StateSpace`` with named states and inputs; output = x_b."""
-        import control
+        import control  # lazy (heavy): python-control, kept off the CLI's start
 
         return control.ss(self.A, self.B, np.eye(9), np.zeros((9, 4)),
                           states=list(STATE_NAMES), inputs=list(INPUT_NAMES),

@@ -23,8 +23,12 @@ by a script that parses the LaTeX of eqs. (19) and (28).
 
 from __future__ import annotations
 
-import control
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
+
+if TYPE_CHECKING:  # lazy (heavy): python-control (with SciPy's signal, ~6 s) loads where used
+    import control
 
 __all__ = [
     "INPUT_NAMES",
@@ -33,6 +37,7 @@ __all__ = [
     "KF_SWAP_COLUMNS_13",
     "KF_SWAP_ROWS_13",
     "OUTPUT_NAMES",
+    "PAPER_CLAIMS",
     "PD_AXES",
     "PD_KD",
     "PD_KP",
@@ -184,6 +189,8 @@ def plant(outputs: str = "y_b") -> control.StateSpace:
         Cout, names = np.eye(9), STATE_NAMES
     else:
         raise ValueError(f"outputs must be 'y_b' or 'x', got {outputs!r}")
+    import control  # lazy (heavy): python-control, kept off the CLI's start
+
     return control.ss(
         A, B, Cout, np.zeros((Cout.shape[0], 4)),
         states=list(STATE_NAMES), inputs=list(INPUT_NAMES), outputs=list(names),
@@ -217,6 +224,8 @@ def inner_closed_loop(
     Acl = A - B @ Kx
     Ccl = np.vstack([C, -Kx])
     Dcl = np.vstack([np.zeros((4, 4)), Kf])
+    import control  # lazy (heavy): python-control, kept off the CLI's start
+
     return control.ss(
         Acl, B @ Kf, Ccl, Dcl,
         states=list(STATE_NAMES), inputs=list(REFERENCE_NAMES),
@@ -266,7 +275,21 @@ def pd_controller(tau_d: float) -> control.StateSpace:
     b = np.eye(4)
     c = -np.diag(PD_KD) / tau_d**2
     d = np.diag(PD_KP + PD_KD / tau_d)
+    import control  # lazy (heavy): python-control, kept off the CLI's start
+
     return control.ss(
         a, b, c, d, inputs=[f"e_{ax}" for ax in PD_AXES], outputs=list(REFERENCE_NAMES),
         name="pd_eq28",
     )
+
+
+#: The paper's claims (section 4) that the generated tables put beside ours: Table 3's RMSE
+#: (scenario 2), the step response times read from Figs 16–17 (scenario 1) and the gripper
+#: error bounds stated for scenarios 3.1 and 3.2.
+PAPER_CLAIMS: dict[str, Any] = {
+    "table3_rmse": {"bc": {"x": 0.0981, "y": 0.1359, "z": 0.0759, "psi_deg": 8.8462},
+                    "ac": {"x": 0.0782, "y": 0.0810, "z": 0.0750, "psi_deg": 9.0389}},
+    "scenario1_response_s": {"bc": {"x": 4.0, "y": 4.0, "z": 3.0, "psi": 2.5},
+                             "ac": {"x": 2.5, "y": 2.0, "z": 3.0, "psi": 2.5}},
+    "scenario3_ee_error_m": {"3.1": 0.01, "3.2": 0.02},
+}

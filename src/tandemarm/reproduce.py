@@ -34,31 +34,38 @@ output but ``scenarios`` (the design, passed exactly as its JSON).
 
 from __future__ import annotations
 
-import argparse
 import contextlib
+import hashlib
 import json
+import multiprocessing as mp
 import os
+import platform
+import signal
+import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from tandemarm import stages
+from tandemarm.control.composite import CompositeDesign, retune_for_l1
+from tandemarm.control.wbc import design_wbc
+from tandemarm.files import write_json
+from tandemarm.params import load_params, to_dict
+from tandemarm.sim.controllers import names as controller_names
+from tandemarm.sim.metrics import describe_lost, lost_runs
+from tandemarm.sim.scenarios import SCENARIOS, compile_scenarios, run_scenarios
+from tandemarm.stages import REFERENCE_TRIMS
 from tandemarm.status import FAILED, INTERRUPTED, LOST, OK
+from tandemarm.trim import require_flyable
+from tandemarm.xla import enable_compilation_cache
 
 __all__ = ["MANIFEST", "REFERENCE_TRIMS", "STAGES", "default_jobs", "reproduce",
            "write_manifest"]
-
-REFERENCE_TRIMS = (  # (posture [deg], payload [kg]) reported by `reproduce`
-    ((0.0, 90.0, 0.0), 0.0),
-    ((0.0, 90.0, 0.0), 0.1),
-    ((0.0, 90.0, 0.0), 0.5),
-    ((0.0, 60.0, -30.0), 0.0),
-    ((30.0, 90.0, -45.0), 0.1),
-)
 
 #: Stage names in the order a serial run takes them.
 STAGES = ("trim", "audit", "design-published", "design-ours", "design-wbc", "scenarios")
@@ -84,37 +91,18 @@ def default_jobs() -> int:
 
 
 def _stage_trim(config: str | None, out: Path, design_queue=None) -> None:
-    from tandemarm.cli import _print_trim, _trim_record
-    from tandemarm.params import load_params
-    from tandemarm.trim import hover_trim
-
-    params = load_params(config)
-    records = []
-    t0 = time.perf_counter()
-    for k, (q, m) in enumerate(REFERENCE_TRIMS, 1):
-        print(f"[{k}/{len(REFERENCE_TRIMS)}] trim at posture {q} deg, payload {m} kg",
-              flush=True)
-        rec = _trim_record(hover_trim(params, np.radians(q), m), params)
-        records.append(rec)
-        _print_trim(rec)
-    path = out / "trim.json"
-    path.write_text(json.dumps(records, indent=2))
-    print(f"wrote {path} ({time.perf_counter() - t0:.1f} s)", flush=True)
+    stages.trims(load_params(config), out)
 
 
 def _stage_audit(config: str | None, out: Path, design_queue=None) -> None:
-    from tandemarm.cli import _cmd_audit
-
     print("== audit of the printed matrices and of our model against eq. (19) ==", flush=True)
-    _cmd_audit(argparse.Namespace(config=config, out=str(out / "audit"), no_calibrate=False))
+    stages.audit(load_params(config), out / "audit")
 
 
 def _design(model: str, config: str | None, out: Path) -> None:
-    from tandemarm.cli import _cmd_design
-
     print(f"== control design on the {model} model ==", flush=True)
-    _cmd_design(argparse.Namespace(model=model, config=config, starts=10, seed=0,
-                                   out=str(out / f"controller_{model}.json")))
+    params = None if model == "published" else load_params(config)
+    stages.design(model, params, out / f"controller_{model}.json", starts=10, seed=0)
 
 
 def _stage_design_published(config: str | None, out: Path, design_queue=None) -> None:
@@ -127,24 +115,13 @@ def _stage_design_ours(config: str | None, out: Path, design_queue=None) -> str:
 
 
 def _stage_design_wbc(config: str | None, out: Path, design_queue=None) -> None:
-    from tandemarm.cli import _cmd_design_wbc
-
     print("== tandemarm's whole-body controller: design and margins ==", flush=True)
-    _cmd_design_wbc(argparse.Namespace(config=config, out=str(out / _WBC_FILE),
-                                       both_models=False))
+    stages.design_wbc(load_params(config), out / _WBC_FILE)
 
 
 def _stage_scenarios(config: str | None, out: Path, design_queue=None
                      ) -> list[tuple[str, str, str, float]]:
-    from tandemarm.cli import _write_scenarios
-    from tandemarm.control.composite import CompositeDesign, retune_for_l1
-    from tandemarm.control.wbc import design_wbc
-    from tandemarm.params import load_params
-    from tandemarm.sim.controllers import names
-    from tandemarm.sim.metrics import lost_runs
-    from tandemarm.sim.scenarios import SCENARIOS, compile_scenarios, run_scenarios
-
-    controllers = names()
+    controllers = controller_names()
     print(f"== closed-loop scenarios {', '.join(SCENARIOS)} (section 4 and ours), "
           f"{', '.join(controllers)}, seed 0, sensor noise on ==", flush=True)
     params = load_params(config)
@@ -166,7 +143,7 @@ def _stage_scenarios(config: str | None, out: Path, design_queue=None
                "wbc": wbc}
     results = run_scenarios(SCENARIOS, params, controllers=controllers, gains="ours",
                             seed=0, noise=True, designs=designs, progress=say)
-    _write_scenarios(results, out / "scenarios")
+    stages.scenarios(results, out / "scenarios")
     return lost_runs({n: r.metrics for n, r in results.items()})
 
 
@@ -197,17 +174,13 @@ def _watch_parent(parent: int) -> None:
 def _worker_init(queue, parent: int) -> None:
     global _QUEUE
     _QUEUE = queue
-    import signal
-    import threading
 
     # Ctrl-C reaches the whole process group: the parent cancels and ends the workers, so a
     # worker ignores SIGINT instead of printing a traceback of its own
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True,
                      name="parent-watch").start()
-    from tandemarm.cli import _enable_cache
-
-    _enable_cache()
+    enable_compilation_cache()
 
 
 def _in_worker(name: str, config: str | None, out: str) -> tuple[Any, float]:
@@ -243,8 +216,6 @@ def _serial(config, out: Path, times: dict, failed: dict, results: dict) -> None
     """Every stage in this process, one after another, each one's output on the console and
     in ``logs/<stage>.log``; a failing stage is reported (its traceback in its log) and the
     next ones still run, as with workers."""
-    import sys
-
     for name in STAGES:
         log = out / "logs" / f"{name}.log"
         t1 = time.perf_counter()
@@ -299,9 +270,6 @@ def reproduce(config: str | None = None, out: str | os.PathLike[str] = "out", *,
         raise ValueError(f"jobs = {jobs}: must be ≥ 1")
     out = Path(out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
-    from tandemarm.params import load_params
-    from tandemarm.trim import require_flyable
-
     params = load_params(config)  # a bad config fails here, before any worker starts
     require_flyable(params)  # and a vehicle that cannot hover within its limits
     t0 = time.perf_counter()
@@ -319,13 +287,13 @@ def reproduce(config: str | None = None, out: str | os.PathLike[str] = "out", *,
         interrupted = True
     total = time.perf_counter() - t0
     lost = results.get("scenarios") or []
-    stages = {n: ("done" if n in times else f"failed: {failed[n]}" if n in failed
-                  else "interrupted" if interrupted else "not run") for n in STAGES}
+    stage_status = {n: ("done" if n in times else f"failed: {failed[n]}" if n in failed
+                        else "interrupted" if interrupted else "not run") for n in STAGES}
     code = (INTERRUPTED if interrupted else FAILED if failed else LOST if lost else OK)
-    (out / "logs" / "times.json").write_text(json.dumps(
-        {"jobs": jobs, "cores": os.cpu_count(), "total_s": total, "stages_s": times,
-         "failed": failed, "interrupted": interrupted}, indent=2))
-    stale = write_manifest(out, started, params, config, stages, code, lost)
+    write_json(out / "logs" / "times.json",
+               {"jobs": jobs, "cores": os.cpu_count(), "total_s": total, "stages_s": times,
+                "failed": failed, "interrupted": interrupted})
+    stale = write_manifest(out, started, params, config, stage_status, code, lost)
     print("stage times [s]: " + ", ".join(f"{k} {v:.1f}" for k, v in times.items()))
     if stale:
         print(f"{len(stale)} file(s) under {out}/ are not from this run (listed as stale in "
@@ -341,8 +309,6 @@ def reproduce(config: str | None = None, out: str | os.PathLike[str] = "out", *,
     print(f"done in {total:.1f} s with {jobs} process"
           f"{'es' if jobs > 1 else ''}; outputs under {out}/ ({out / MANIFEST})")
     if lost:
-        from tandemarm.sim.metrics import describe_lost
-
         runs = describe_lost(lost)
         print(f"{len(lost)} flown run(s) lost control (scenarios/scenarios.md; exit status "
               f"{LOST}): {runs}")
@@ -355,17 +321,12 @@ MANIFEST = "manifest.json"
 
 
 def write_manifest(out: Path, started_ns: int, params, config: str | None,
-                   stages: dict[str, str], code: int,
+                   stage_status: dict[str, str], code: int,
                    lost: list[tuple[str, str, str, float]]) -> list[str]:
     """Write ``out/manifest.json``: every file this run wrote (SHA-256, bytes), each stage's
     status, the exit status, the runs that lost control, the versions, the parameters' hash;
     files under ``out`` older than the run are listed as ``stale`` (an earlier run's, not
     rewritten by this one) and their paths returned."""
-    import hashlib
-    import platform
-    from importlib.metadata import PackageNotFoundError, version
-
-    from tandemarm.params import to_dict
 
     files, stale = {}, []
     for f in sorted(p for p in out.rglob("*") if p.is_file()):
@@ -387,7 +348,7 @@ def write_manifest(out: Path, started_ns: int, params, config: str | None,
     blob = json.dumps(to_dict(params), sort_keys=True, default=str).encode()
     manifest = {
         "started_unix_s": started_ns / 1e9, "finished_unix_s": time.time(),
-        "exit_status": code, "stages": stages, "config": config,
+        "exit_status": code, "stages": stage_status, "config": config,
         "parameters_sha256": hashlib.sha256(blob).hexdigest(),
         "lost_control": [{"scenario": n, "run": lab, "controller": c, "time_s": t}
                          for n, lab, c, t in lost],
@@ -395,7 +356,7 @@ def write_manifest(out: Path, started_ns: int, params, config: str | None,
                      **{p: ver(p) for p in ("tandemarm", "jax", "jaxlib", "numpy", "scipy",
                                             "control", "slycot")}},
         "files": files, "stale": stale}
-    (out / MANIFEST).write_text(json.dumps(manifest, indent=2))
+    write_json(out / MANIFEST, manifest)
     return stale
 
 
@@ -414,8 +375,6 @@ def _environ(defaults: dict[str, str]):
 
 def _parallel(config, out: Path, jobs: int, times: dict, failed: dict, results: dict
               ) -> None:
-    import multiprocessing as mp
-
     ctx = mp.get_context("spawn")  # JAX is multithreaded: never fork it
     queue = ctx.Queue()
     tails = {n: _Tail(out / "logs" / f"{n}.log") for n in _PARALLEL_ORDER}
@@ -460,8 +419,6 @@ def _parallel(config, out: Path, jobs: int, times: dict, failed: dict, results: 
 def _stop_workers(ex: ProcessPoolExecutor, grace_s: float = 2.0) -> None:
     """Cancel the queued stages and end the running ones: SIGTERM to every worker, SIGKILL
     to any still alive after ``grace_s``."""
-    import multiprocessing as mp
-
     ex.shutdown(wait=False, cancel_futures=True)
     procs = mp.active_children()
     for p in procs:

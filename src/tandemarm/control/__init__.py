@@ -1,45 +1,14 @@
-"""Controller design and loop analysis off the simulation loop (NumPy/SciPy/python-control).
+"""Controllers: their design (NumPy/SciPy/python-control, off the loop) and their in-loop
+laws (JAX).
 
-* `tandemarm.control.analysis`: exact H∞ norm, spectral abscissa, loop and disk margins.
-* `tandemarm.control.hinf`: structured static H∞ synthesis of the inner loop (eqs. 21–27).
+Design and analysis: `analysis` (exact H∞ norm, loop and disk margins), `hinf` (structured
+static H∞ synthesis of the inner loop, eqs 21–27), `pd` (the outer PD's tuning), `l1` (the
+L1 adaptive loop, eqs 29–56), `composite` (the paper's BC/AC design recipe), `wbc`
+(tandemarm's whole-body controller: design and in-loop law), `plots`.
 
-These modules do not use JAX (importing ``tandemarm`` itself still loads it).
+In-loop parts: `arm` (the arm's computed-torque PID and reach), `allocation`, `estimator`,
+`governor`.
+
+The package imports none of them: ``import tandemarm.control.arm`` does not load
+python-control.
 """
-
-from tandemarm.control.analysis import (
-    ChannelMargins,
-    LoopMargins,
-    disk_gain_phase,
-    hinf_norm,
-    loop_margins,
-    sigma_max,
-    spectral_abscissa,
-)
-from tandemarm.control.hinf import (
-    HinfResult,
-    Weights,
-    constraint_norms,
-    default_weights,
-    design_paper_controller,
-    full_order_gamma,
-    loop_transfer,
-    synthesize,
-)
-
-__all__ = [
-    "ChannelMargins",
-    "HinfResult",
-    "LoopMargins",
-    "Weights",
-    "constraint_norms",
-    "default_weights",
-    "design_paper_controller",
-    "disk_gain_phase",
-    "full_order_gamma",
-    "hinf_norm",
-    "loop_margins",
-    "loop_transfer",
-    "sigma_max",
-    "spectral_abscissa",
-    "synthesize",
-]

@@ -53,8 +53,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from tandemarm.model.ducted_fan import ducted_fan
+from tandemarm.model.plant import Env, aero_wrench, mixer
 from tandemarm.model.vanes import vane_force, vane_polar
 from tandemarm.params import Params
+from tandemarm.trim import hover_trim
 
 __all__ = ["Allocation", "VaneWindow", "WrenchModel", "allocate", "model_wrench",
            "stall_angle", "vane_moment_curve", "vane_window", "vanes", "window_edge_moment",
@@ -269,9 +272,6 @@ def vane_moment_curve(params: Params, delta_deg: np.ndarray, v_exit: float = 0.0
 
 def _trim_exit_flow(params: Params, trim=None) -> tuple[float, float]:
     """(W_e [m/s], κ edgewise [-]) of a duct at the hover trim."""
-    from tandemarm.model.ducted_fan import ducted_fan
-    from tandemarm.trim import hover_trim
-
     tr = hover_trim(params) if trim is None else trim
     om = jnp.asarray(tr.omega)
     st = ducted_fan(params, om[0], om[1], jnp.zeros(3))
@@ -285,9 +285,6 @@ def wrench_model(params: Params, trim=None, *, stall_margin_deg: float = 1.0) ->
     """Fit :class:`WrenchModel` to the plant's aerodynamics at the hover ``trim`` (default
     :func:`tandemarm.trim.hover_trim` of ``params``): finite differences of the aero wrench
     in u_b (module docstring)."""
-    from tandemarm.model.plant import Env, aero_wrench, mixer
-    from tandemarm.trim import hover_trim
-
     if not 0.0 <= stall_margin_deg < 8.0:
         raise ValueError(f"stall_margin_deg = {stall_margin_deg}: allowed [0, 8)")
     tr = hover_trim(params) if trim is None else trim

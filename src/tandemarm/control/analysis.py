@@ -42,6 +42,7 @@ __all__ = [
     "ChannelMargins",
     "LoopMargins",
     "disk_gain_phase",
+    "hinf_abcd",
     "hinf_norm",
     "loop_margins",
     "sigma_max",
@@ -196,7 +197,7 @@ def _refine_peak(A, B, C, D, w0: float, lo: float, hi: float, fallback: bool = T
     return best_f, best_w
 
 
-def _hinf_abcd(A, B, C, D, *, tol: float = 1e-10, omega_hint: float | None = None,
+def hinf_abcd(A, B, C, D, *, tol: float = 1e-10, omega_hint: float | None = None,
                max_iter: int = 60) -> tuple[float, float]:
     """Core of `hinf_norm` on arrays; returns (γ, ω_peak), ω_peak = inf if the sup is at ∞."""
     n = A.shape[0]
@@ -283,7 +284,7 @@ def hinf_norm(sys, *, tol: float = 1e-10) -> tuple[float, float]:
         frequency, ``nan`` for an unstable system.
     """
     A, B, C, D = _abcd(sys)
-    return _hinf_abcd(A, B, C, D, tol=tol)
+    return hinf_abcd(A, B, C, D, tol=tol)
 
 
 def disk_gain_phase(alpha: float) -> tuple[float, float]:
@@ -516,7 +517,7 @@ def loop_margins(L, *, names=None, omega=None, n_grid: int = 4000,
             Bs = (bi * s)[:, None]
             Cs = (-ci * s)[None, :]
             Ds = np.array([[s - 0.5]])
-            peak, wpk = _hinf_abcd(As, Bs, Cs, Ds)
+            peak, wpk = hinf_abcd(As, Bs, Cs, Ds)
             alpha = 1.0 / peak if peak > 0 else np.inf
         else:
             alpha, wpk = 0.0, np.nan

@@ -42,12 +42,18 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import jax.numpy as jnp
 import numpy as np
+
+from tandemarm import published as pub
+from tandemarm.files import dumps, jsonable, write_text
+from tandemarm.linearize import linearize_hover
+from tandemarm.params import load_params, to_dict
+from tandemarm.xla import cache_dir
 
 __all__ = ["GAINS", "CompositeDesign", "design_cache_dir", "design_composite",
            "l1_reference_filter", "placeholder_design", "retune_for_l1", "store_design"]
@@ -82,9 +88,9 @@ class CompositeDesign:
     info: dict[str, Any] = field(default_factory=dict)  # γ, margins, PD step figures, ...
 
     def to_json(self) -> str:
-        """Serialize (arrays as nested lists)."""
+        """Serialize (arrays as nested lists; :mod:`tandemarm.files`' conventions)."""
         d = asdict(self)
-        return json.dumps(_lists(d), indent=1)
+        return dumps(d, indent=1)
 
     @classmethod
     def from_json(cls, text: str) -> CompositeDesign:
@@ -96,9 +102,7 @@ class CompositeDesign:
 
     def l1_params(self):
         """The sampled L1 loop as :class:`tandemarm.control.l1.L1Params` (JAX arrays)."""
-        import jax.numpy as jnp
-
-        from tandemarm.control.l1 import L1Params
+        from tandemarm.control.l1 import L1Params  # lazy (heavy): python-control
 
         l1 = self.l1
         arrays = {k: jnp.asarray(np.asarray(l1[k], dtype=float))
@@ -108,43 +112,58 @@ class CompositeDesign:
                         posterior=bool(l1["posterior"]), project=bool(l1["project"]))
 
 
-def _lists(x):
-    if isinstance(x, dict):
-        return {k: _lists(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_lists(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.floating | np.integer | np.bool_):
-        return x.item()
-    return x
-
-
 def design_cache_dir() -> Path:
     """Directory of cached designs (next to the JAX compilation cache)."""
-    base = os.environ.get("TANDEMARM_CACHE")
-    root = Path(base).parent if base else Path.home() / ".cache" / "tandemarm"
-    return root / "designs"
+    return cache_dir().parent / "designs"
 
 
 def store_design(path: Path, text: str) -> None:
     """Write a design's JSON to the cache atomically (a temporary file of this process,
     renamed into place: two processes designing the same controller cannot tear it); a
     cache that cannot be written is skipped (the design is returned all the same)."""
-    from tandemarm.sim.io import atomic_write
-
     try:
-        atomic_write(path, lambda tmp: tmp.write_text(text))
+        write_text(path, text)
     except OSError:
         pass
 
 
 def _key(params, gains: str, ts: float, n_starts: int, seed: int, extra: dict) -> str:
-    from tandemarm.params import to_dict
-
-    blob = json.dumps({"p": _lists(to_dict(params)), "g": gains, "ts": ts, "n": n_starts,
+    blob = json.dumps({"p": jsonable(to_dict(params)), "g": gains, "ts": ts, "n": n_starts,
                        "s": seed, "v": _VERSION, "x": extra}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def design_inner(A: np.ndarray | None = None, B: np.ndarray | None = None, weights=None, *,
+                 n_starts: int = 10, seed: int = 0, **kwargs):
+    """The paper's inner-loop recipe, its one owner: structured static H∞ (eqs 21–27,
+    :func:`tandemarm.control.hinf.synthesize`) on the plant (A, B) with the printed C, ψ left
+    to the outer PD loop (``outer_states=("psi",)``: the hinf module docstring, audit M4)
+    and the paper's disturbance input ``B_f``. Default plant: eq. (19) as printed.
+
+    Parameters
+    ----------
+    A, B : (9, 9), (9, 4) arrays, optional
+        Hover model x_b = [u v w p q r φ θ ψ], u_b normalised (SI units); default eq. (19).
+    weights : tandemarm.control.hinf.Weights, optional
+        Default ``default_weights``.
+    n_starts, seed : int
+        Optimiser starts and their seed.
+    **kwargs
+        Passed to ``synthesize`` (e.g. ``max_iter``).
+
+    Returns
+    -------
+    tandemarm.control.hinf.HinfResult
+    """
+    # lazy (heavy): python-control
+    from tandemarm.control.hinf import paper_disturbance_matrix, synthesize
+
+    A = pub.A if A is None else A
+    B = pub.B if B is None else B
+    kwargs.setdefault("outer_states", ("psi",))
+    kwargs.setdefault("Bf", paper_disturbance_matrix())
+    return synthesize(A, B, pub.C, weights, n_starts=n_starts, seed=seed,
+                      state_names=pub.STATE_NAMES, **kwargs)
 
 
 def design_composite(params=None, gains: str = "ours", *, ts: float | None = None,
@@ -183,11 +202,7 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
     -------
     CompositeDesign
     """
-    from tandemarm import published as pub
-    from tandemarm.control.hinf import paper_disturbance_matrix, synthesize
-    from tandemarm.control.pd import TAU_D, tune_pd
-    from tandemarm.linearize import linearize_hover
-    from tandemarm.params import load_params
+    from tandemarm.control.pd import TAU_D, tune_pd  # lazy (heavy): python-control
 
     if gains not in GAINS:
         raise ValueError(f"gains = {gains!r}: allowed {GAINS}")
@@ -211,8 +226,7 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
         A, B = lin.A, lin.B
         if hinf is None:
             say(f"structured H-inf synthesis on our hover Jacobian ({n_starts} starts)")
-            hinf = synthesize(A, B, pub.C, n_starts=n_starts, seed=seed, outer_states=("psi",),
-                              Bf=paper_disturbance_matrix(), state_names=pub.STATE_NAMES)
+            hinf = design_inner(A, B, n_starts=n_starts, seed=seed)
         res = hinf
         Kb, Kf = res.Kb, res.Kf
         info.update(gamma=res.gamma, gamma_full_order=res.gamma_full,
@@ -239,8 +253,7 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
 def _assemble(params, gains, ts, A, B, Kb, Kf, kp, kd, tau_d, x_trim, ub_trim, info,
               l1_gamma, l1_extra_order, l1_extra_pole) -> CompositeDesign:
     """The L1 loop on the inner loop ``A, B, K_b, K_f`` and the design object."""
-    from tandemarm import published as pub
-    from tandemarm.control import l1
+    from tandemarm.control import l1  # lazy (heavy): python-control
 
     # The L1 loop's nominal model has eq. (19)'s structure in the u, v rows: u̇, v̇ depend on
     # u, v, w and the attitude only, not on the rates or on u_b directly. Our plant has such
@@ -272,15 +285,14 @@ def _assemble(params, gains, ts, A, B, Kb, Kf, kp, kd, tau_d, x_trim, ub_trim, i
                            C=np.asarray(pub.C), Kb=np.asarray(Kb), Kf=np.asarray(Kf),
                            kp=np.asarray(kp, float), kd=np.asarray(kd, float),
                            tau_d=float(tau_d), x_trim=x_trim, ub_trim=ub_trim, l1=l1d,
-                           info=_jsonable_info(info))
+                           info=jsonable(info))
 
 
 def l1_reference_filter(design: CompositeDesign) -> tuple[np.ndarray, ...]:
     """The AC's reference path as a filter (A_f, B_f, C_f): u_ad = C(s) K_g r_b (eq. 38 with
     f̂ = 0), rebuilt from the design's inner loop exactly as :func:`design_composite` builds
     the L1 loop."""
-    from tandemarm import published as pub
-    from tandemarm.control import l1
+    from tandemarm.control import l1  # lazy (heavy): python-control
 
     A_nom, B_nom = np.array(design.A, dtype=float), np.array(design.B, dtype=float)
     A_nom[0:2, 3:6] = 0.0
@@ -307,7 +319,7 @@ def retune_for_l1(design: CompositeDesign, *, cache: bool = True, progress=None
     effort penalties) runs on the loop with the filter (:func:`l1_reference_filter`), every
     other part of the design unchanged. Cached on disk, keyed by the source design.
     """
-    from tandemarm.control.pd import AXES, tune_pd
+    from tandemarm.control.pd import AXES, tune_pd  # lazy (heavy): python-control
 
     say = progress or (lambda s: None)
     key = hashlib.sha256(design.to_json().encode()).hexdigest()[:20]
@@ -328,7 +340,7 @@ def retune_for_l1(design: CompositeDesign, *, cache: bool = True, progress=None
                               "pd_step": {a: asdict(outer.metrics[a]) for a in AXES}}
     des = CompositeDesign(**{**asdict(design), "kp": np.asarray(outer.kp, float),
                              "kd": np.asarray(outer.kd, float),
-                             "info": _jsonable_info(info)})
+                             "info": jsonable(info)})
     if cache:
         store_design(path, des.to_json())
     return des
@@ -345,9 +357,7 @@ def placeholder_design(params=None, *, ts: float | None = None, l1_gamma: float 
     of the design it will fly (:func:`tandemarm.sim.scenarios.compile_scenarios`): a
     compiled program depends on shapes only.
     """
-    from tandemarm import published as pub
-    from tandemarm.control.pd import TAU_D
-    from tandemarm.params import load_params
+    from tandemarm.control.pd import TAU_D  # lazy (heavy): python-control
 
     params = load_params() if params is None else params
     ts = float(params.sensor.sample_time if ts is None else ts)
@@ -358,15 +368,3 @@ def placeholder_design(params=None, *, ts: float | None = None, l1_gamma: float 
                      l1_extra_pole)
 
 
-def _jsonable_info(info: dict) -> dict:
-    out = {}
-    for k, v in info.items():
-        if isinstance(v, np.ndarray) and np.iscomplexobj(v):
-            out[k] = {"real": v.real.tolist(), "imag": v.imag.tolist()}
-        elif isinstance(v, dict):
-            out[k] = _jsonable_info(v)
-        elif isinstance(v, float) and not np.isfinite(v):
-            out[k] = str(v)
-        else:
-            out[k] = _lists(v)
-    return out

@@ -213,7 +213,7 @@ def steady_gains(ep: EstimatorParams) -> dict[str, np.ndarray]:
     level hover (the discrete Riccati equation of the hover model, SciPy), and the standard
     deviations they give (position [m], velocity [m/s], attitude [rad], per axis); for docs
     and tests (the filter itself propagates its covariance)."""
-    import scipy.linalg
+    import scipy.linalg  # lazy (heavy): SciPy (~0.2 s), kept off the CLI's start
 
     ts = ep.ts
     I3, Z3 = np.eye(3), np.zeros((3, 3))

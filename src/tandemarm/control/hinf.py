@@ -5,7 +5,8 @@ Pure NumPy/SciPy/python-control (no JAX): a design-time tool, off the simulation
 Architecture (eqs. 21–24)
 -------------------------
 Plant ``ẋ_b = A x_b + B u_b + B_f f``, ``y_b = C x_b`` (eq. 21; the paper writes ``+ f`` on all
-nine states, which is ``B_f = I``, the default of `synthesize`; `design_paper_controller` uses
+nine states, which is ``B_f = I``, the default of `synthesize`;
+`tandemarm.control.composite.design_inner` uses
 `paper_disturbance_matrix`, the six dynamic rows ``[u̇ v̇ ẇ ṗ q̇ ṙ]``, because the kinematic
 rows ``φ̇ θ̇ ψ̇`` carry no force or moment). With ``e_b = r_b − y_b`` (eq. 22) the
 controller is static,
@@ -124,7 +125,8 @@ In eq. (19) the column of ψ in ``A`` is zero: ψ influences nothing, it only in
 Internal stability of the nine-state loop would need ψ feedback in ``K_b``, but then
 ``T_{r→e_r}(0) = 1`` (a constant yaw rate would make ψ grow), which contradicts any tracking
 weight with ``A < 1`` on ``e_r`` (the printed ``K_b`` has ψ gains ≤ 8·10⁻⁴ and a pole at
-−10⁻⁴, audit M4). `design_paper_controller` therefore passes ``outer_states=("psi",)``: ψ is
+−10⁻⁴, audit M4). `tandemarm.control.composite.design_inner` therefore passes
+``outer_states=("psi",)``: ψ is
 removed from the synthesis model (exact for every ``T_i``, which do not depend on it), its
 ``K_b`` column is zero, and its integrator is closed by the outer PD loop of eq. (28).
 """
@@ -138,8 +140,9 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 import scipy.linalg
+from slycot import sb10ad
 
-from tandemarm.control.analysis import _hinf_abcd, hinf_norm, spectral_abscissa
+from tandemarm.control.analysis import hinf_abcd, hinf_norm, spectral_abscissa
 
 __all__ = [
     "CONSTRAINTS",
@@ -148,7 +151,6 @@ __all__ = [
     "closed_loop_channels",
     "constraint_norms",
     "default_weights",
-    "design_paper_controller",
     "full_order_gamma",
     "generalized_plants",
     "loop_transfer",
@@ -437,7 +439,7 @@ class _Channel:
 
     def value_grad(self, K, want_grad=True):
         A, B, C, D = self.closed(K)
-        g, w = _hinf_abcd(A, B, C, D, tol=1e-9, omega_hint=self.hint)
+        g, w = hinf_abcd(A, B, C, D, tol=1e-9, omega_hint=self.hint)
         if not np.isfinite(g):
             return g, w, None
         self.hint = w if np.isfinite(w) else None
@@ -715,8 +717,6 @@ def _hinfsyn_gamma(ch: _Channel, hi: float, rtol: float = 1e-6) -> float:
     instead, accepting a γ only if the returned closed loop is verified below it. Returns
     ``nan`` if that fails up to ``200·hi``.
     """
-    from slycot import sb10ad
-
     nu, nmeas = ch.B2.shape[1], ch.C2.shape[0]
     Bm = np.hstack([ch.B1, ch.B2])
     Cm = np.vstack([ch.C1, ch.C2])
@@ -1277,29 +1277,3 @@ def synthesize(
     )
 
 
-def design_paper_controller(weights: Weights | None = None, *, n_starts: int = 10,
-                            seed: int = 0, **kwargs) -> HinfResult:
-    """`synthesize` on the printed plant of eq. (19) with ψ left to the outer loop.
-
-    Defaults: ``outer_states=("psi",)`` and ``Bf = paper_disturbance_matrix()`` (module
-    docstring).
-
-    Parameters
-    ----------
-    weights : Weights, optional
-        Default `default_weights`.
-    n_starts, seed : int
-        See `synthesize`.
-    **kwargs
-        Passed to `synthesize`.
-
-    Returns
-    -------
-    HinfResult
-    """
-    from tandemarm import published
-
-    kwargs.setdefault("outer_states", ("psi",))
-    kwargs.setdefault("Bf", paper_disturbance_matrix())
-    return synthesize(published.A, published.B, published.C, weights, n_starts=n_starts,
-                      seed=seed, state_names=published.STATE_NAMES, **kwargs)

@@ -29,7 +29,7 @@ so that the output effect of ``f`` is cancelled through C(s) (C(0) = I: exactly 
 ψ enters no equation of the hover model (the ψ column of A in eq. 19 is zero) and is not
 measured by ``C``; the inner loop leaves it to the outer loop's ψ PD. `inner_loop` therefore
 takes ``drop_states``: the columns of ``K_b`` of dropped states are set to zero (the inner loop
-does not feed them back; `design_paper_controller` already returns a zero ψ column) and their
+does not feed them back; `composite.design_inner` already returns a zero ψ column) and their
 rows and columns are removed, which is exact because no kept state depends on them. Kept, ψ
 would make ``A_ad`` singular (H∞ design) or give it the ≈ −7e-5 mode of the printed gains
 (``K_b[:, ψ] ~ 1e-4``), where ``λ_max(P)`` of eq. (34) ≈ 7e3 and the gradient law is stiff;
@@ -133,6 +133,9 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from tandemarm import published as pub
+from tandemarm.params import load_params
+
 __all__ = [
     "DisturbanceBound",
     "InnerLoop",
@@ -208,7 +211,8 @@ def inner_loop(A, B, C, Kb, Kf, *, drop_states: Sequence[str | int] = (),
     A, B, C : array_like
         Plant (n×n, n×m, p×n), e.g. `tandemarm.published` ``A, B, C`` of eqs. (19), (21).
     Kb, Kf : array_like
-        Static gains (m×n, m×p) of eq. (24), e.g. from ``design_paper_controller()``.
+        Static gains (m×n, m×p) of eq. (24), e.g. from
+        ``tandemarm.control.composite.design_inner()``.
     drop_states : sequence of str or int
         States the inner loop leaves to the outer loop (e.g. ``("psi",)``). Their ``K_b``
         columns are set to zero and their rows and columns removed. Allowed only if no kept
@@ -235,8 +239,7 @@ def inner_loop(A, B, C, Kb, Kf, *, drop_states: Sequence[str | int] = (),
         raise ValueError(f"Kb must be {m}×{n} and Kf {m}×{p}, got {Kb.shape} and {Kf.shape}")
     if state_names is None:
         if n == 9:
-            from tandemarm.published import STATE_NAMES
-            state_names = STATE_NAMES
+            state_names = pub.STATE_NAMES
         else:
             state_names = tuple(f"x{i}" for i in range(n))
     names = tuple(str(s) for s in state_names)
@@ -288,8 +291,6 @@ def paper_inner_loop(kf_variant: str = "swap_columns_13",
     -------
     InnerLoop
     """
-    from tandemarm import published as pub
-
     return inner_loop(pub.A, pub.B, pub.C, pub.KB, pub.kf_variant(kf_variant),
                       drop_states=drop_states, state_names=pub.STATE_NAMES)
 
@@ -1061,7 +1062,6 @@ def arm_disturbance_bound(params=None, *, joint_accel: float = 10.0,
     DisturbanceBound
     """
     if params is None:
-        from tandemarm import load_params
         params = load_params()
     if not (joint_accel >= 0 and margin >= 1.0):
         raise ValueError("joint_accel must be ≥ 0 and margin ≥ 1")

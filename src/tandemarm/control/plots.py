@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tandemarm.files import new_figure, save_figure
+
 __all__ = ["plot_margins"]
 
 
@@ -15,16 +17,12 @@ def plot_margins(L, margins, path: str | Path, title: str = "") -> Path:
     ``L`` is the loop broken at the plant input (``control.StateSpace``), ``margins`` the
     ``LoopMargins`` of ``tandemarm.control.analysis.loop_margins`` for it.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     A, B, C = np.asarray(L.A), np.asarray(L.B), np.asarray(L.C)
     n = A.shape[0]
     w = np.logspace(-2, 2, 800)
     m = B.shape[1]
-    fig, axes = plt.subplots(2, m, figsize=(3.2 * m, 5.2), sharex=True)
+    fig = new_figure(3.2 * m, 5.2)
+    axes = fig.subplots(2, m, sharex=True)
     for i, ch in enumerate(margins.channels):
         others = [k for k in range(m) if k != i]
         Ai = A - B[:, others] @ C[others, :]
@@ -56,8 +54,4 @@ def plot_margins(L, margins, path: str | Path, title: str = "") -> Path:
     fig.suptitle(title or "loop-at-a-time margins at the plant input (green: gain "
                  "crossovers, red: phase crossovers)", fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)

@@ -53,7 +53,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from dataclasses import fields as dataclasses_fields
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -64,12 +64,19 @@ import numpy as np
 from jax import Array
 
 from tandemarm.control import allocation as al
+from tandemarm.control import composite
 from tandemarm.control import estimator as est
 from tandemarm.control import governor as gov
+from tandemarm.control.arm import ct_gains
+from tandemarm.files import dumps, jsonable
 from tandemarm.model import multibody as mb
 from tandemarm.model.actuators import joint_torque_limits
+from tandemarm.model.ducted_fan import ducted_fan
+from tandemarm.model.plant import Env, aero_wrench, mixer
 from tandemarm.model.rotations import euler_rate_matrix, euler_to_rotation
-from tandemarm.params import Params
+from tandemarm.model.vanes import vane_force
+from tandemarm.params import Params, from_dict, load_params, to_dict
+from tandemarm.trim import hover_trim
 
 __all__ = ["WbcDesign", "WbcGains", "WbcParams", "WbcState", "design_wbc", "gains_with",
            "pid_gains", "placeholder_wbc", "wbc_init", "wbc_params", "wbc_step"]
@@ -150,8 +157,6 @@ def gains_with(overrides: list[str] | tuple[str, ...], base: WbcGains | None = N
     """:class:`WbcGains` with ``KEY=VALUE`` overrides (the CLI's ``--wbc-gain``): booleans
     as true/false (1/0, yes/no), numbers as written, tuples comma-separated with the field's
     length. Raises ValueError naming the key and what it allows."""
-    from dataclasses import replace
-
     g = WbcGains() if base is None else base
     known = {f.name: getattr(g, f.name) for f in dataclasses_fields(g)}
     new: dict[str, Any] = {}
@@ -204,10 +209,8 @@ class WbcDesign:
     info: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> str:
-        """Serialise (arrays as nested lists)."""
-        from tandemarm.sim.io import jsonable
-
-        return json.dumps(jsonable(asdict(self)), indent=1)
+        """Serialise (arrays as nested lists; :mod:`tandemarm.files`' conventions)."""
+        return dumps(asdict(self), indent=1)
 
     @classmethod
     def from_json(cls, text: str) -> WbcDesign:
@@ -219,14 +222,12 @@ class WbcDesign:
 
     def params(self) -> Params:
         """The design's parameter set."""
-        from tandemarm.params import from_dict
-
         return from_dict(self.model)
 
 
 def _reference_models(omegas, ts: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH discretisation of ω³/(s + ω)³ per axis: (Φ (n, 3, 3), Γ (n, 3))."""
-    import scipy.linalg
+    import scipy.linalg  # lazy (heavy): SciPy (~0.2 s), kept off the CLI's start
 
     phis, gams = [], []
     for w in omegas:
@@ -242,9 +243,7 @@ def _reference_models(omegas, ts: float) -> tuple[np.ndarray, np.ndarray]:
 
 def design_cache_dir() -> Path:
     """Cached designs (the composite designs' folder)."""
-    from tandemarm.control.composite import design_cache_dir as d
-
-    return d()
+    return composite.design_cache_dir()
 
 
 def design_wbc(params: Params | None = None, *, gains: WbcGains | None = None,
@@ -259,13 +258,6 @@ def design_wbc(params: Params | None = None, *, gains: WbcGains | None = None,
     the exact discretisation of the reference models. Cached on disk like
     :func:`tandemarm.control.composite.design_composite`.
     """
-    from tandemarm.model.ducted_fan import ducted_fan
-    from tandemarm.model.plant import Env, aero_wrench, mixer
-    from tandemarm.model.vanes import vane_force
-    from tandemarm.params import load_params, to_dict
-    from tandemarm.sim.io import jsonable
-    from tandemarm.trim import hover_trim
-
     params = load_params() if params is None else params
     gains = WbcGains() if gains is None else gains
     ts = float(params.sensor.sample_time if ts is None else ts)
@@ -317,9 +309,7 @@ def design_wbc(params: Params | None = None, *, gains: WbcGains | None = None,
               "estimator_steady": {k: np.asarray(v).tolist()
                                    for k, v in est.steady_gains(ep).items()}})
     if cache:
-        from tandemarm.control.composite import store_design
-
-        store_design(path, des.to_json())
+        composite.store_design(path, des.to_json())
     return des
 
 
@@ -328,8 +318,6 @@ def placeholder_wbc(params: Params | None = None, *, gains: WbcGains | None = No
     """A design with the structure of :func:`design_wbc`'s (same shapes, same parameter-set
     structure), built in milliseconds without a trim. Its values fly nothing; it compiles the
     loop ahead of the real design (:func:`tandemarm.sim.scenarios.compile_scenarios`)."""
-    from tandemarm.params import load_params, to_dict
-
     params = load_params() if params is None else params
     gains = WbcGains() if gains is None else gains
     ts = float(params.sensor.sample_time if ts is None else ts)
@@ -424,8 +412,6 @@ def wbc_params(design: WbcDesign) -> WbcParams:
     # PD ω² e + 2ζω ė as a cascade: rate = (ω/2ζ) e, ω̇ = 2ζω (rate − ω)
     k_rate = [2 * g.att_zeta * w for w in g.att_omega]
     k_angle = [w / (2 * g.att_zeta) for w in g.att_omega]
-    from tandemarm.control.arm import ct_gains
-
     arm_kp, arm_kd, arm_ki = ct_gains(g.arm_omega, g.arm_zeta, g.arm_integral_ratio)
     arm_t = ct_gains(g.arm_omega_task, g.arm_zeta, g.arm_integral_ratio)
     arm_c = ct_gains(g.arm_omega_contact, g.arm_zeta, g.arm_integral_ratio)

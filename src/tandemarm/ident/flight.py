@@ -96,11 +96,14 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from tandemarm.files import write_json
 from tandemarm.linearize import HoverModel, linearize_hover
 from tandemarm.model.plant import STATE_NAMES as PLANT_STATE_NAMES
 from tandemarm.model.plant import Env, plant
+from tandemarm.model.rotations import euler_to_rotation
 from tandemarm.params import Params
-from tandemarm.sim.integrate import PLANT_DT, SimulationDiverged, check_finite, rk4_step
+from tandemarm.sim.envelope import HOVER_DEPARTURE
+from tandemarm.sim.integrate import PLANT_DT, SimulationDiverged, rk4_step
 from tandemarm.trim import Trim, hover_trim
 
 __all__ = [
@@ -139,10 +142,11 @@ DEFAULT_POLES: dict[str, tuple[complex, ...]] = {
     "vertical": (-2.0, -0.8, -0.15),
     "directional": (-2.5, -1.5),
 }
-#: Roll or pitch beyond which a flight counts as departed (rad); 45°, far outside hover.
-MAX_TILT = float(np.radians(45.0))
-#: Distance from the hover point beyond which a flight counts as departed (m).
-MAX_DISTANCE = 20.0
+#: Roll or pitch beyond which a flight counts as departed (rad): 45°, far outside hover
+#: (:data:`tandemarm.sim.envelope.HOVER_DEPARTURE`, where the reasons for the numbers are).
+MAX_TILT = HOVER_DEPARTURE.tilt_rad
+#: Distance from the hover point beyond which a flight counts as departed (m): 20 m.
+MAX_DISTANCE = HOVER_DEPARTURE.distance_m
 
 # x_b = [u v w p q r φ θ ψ] in the plant's 18-state vector
 _XB = np.array([6, 7, 8, 9, 10, 11, 3, 4, 5])
@@ -389,8 +393,7 @@ def save_record(record: FlightRecord, directory: str | Path) -> tuple[Path, Path
                       "position": "m", "excitation": "normalized"},
             "arrays": {k: list(np.shape(getattr(record, k))) for k in _ARRAYS},
             **record.meta}
-    js = d / f"{record.name}.json"
-    js.write_text(json.dumps(meta, indent=2))
+    js = write_json(d / f"{record.name}.json", meta)
     return npz, js
 
 
@@ -423,8 +426,6 @@ def load_record(path: str | Path) -> FlightRecord:
 # ------------------------------------------------------------------------------- the JAX loop
 def _linear_rhs(A, B, u_trim):
     """18-state right-hand side whose x_b obeys ẋ_b = A x_b + B (u_b − u_trim)."""
-    from tandemarm.model.rotations import euler_to_rotation
-
     def f(x, u):
         xb = x[_XB]
         dxb = A @ xb + B @ (u[0:4] - u_trim)
@@ -596,18 +597,14 @@ def fly(
         nk = e.shape[0]
         x_k, m_k = xs[k, :nk], ms[k, :nk]
         ok_k = oks[k, :nk]
-        first_nonfinite = nk if ok_k.all() else int(np.argmin(ok_k))
-        with np.errstate(invalid="ignore", over="ignore"):
-            tilt = np.max(np.abs(x_k[:, 3:5]), axis=1)
-            dist = np.linalg.norm(x_k[:, 0:3] - np.asarray(tr.x)[0:3], axis=1)
-        bad = (tilt > MAX_TILT) | (dist > MAX_DISTANCE)
-        if first_nonfinite < nk and not np.any(bad[:first_nonfinite]):
-            check_finite(x_k, ok_k, Ts, PLANT_STATE_NAMES)  # raises SimulationDiverged
-        if np.any(bad):  # departed (first, if it also diverged later)
-            j = int(np.argmax(bad))
-            why = (f"tilt {np.degrees(tilt[j]):.1f} deg > {np.degrees(MAX_TILT):.0f} deg"
-                   if tilt[j] > MAX_TILT else f"distance {dist[j]:.1f} m > {MAX_DISTANCE} m")
-            raise FlightDeparted(j * Ts, x_k[j], f"{names[k]}: {why}", PLANT_STATE_NAMES)
+        # the first sample outside the hover envelope: non-finite (the state is frozen at the
+        # last finite one) raises SimulationDiverged, tilt or distance FlightDeparted
+        ex = HOVER_DEPARTURE.first_exit(x_k, ok_k, origin=np.asarray(tr.x)[0:3])
+        if ex is not None and ex.quantity == "non-finite":
+            raise SimulationDiverged(ex.index * Ts, x_k[ex.index], PLANT_STATE_NAMES)
+        if ex is not None:  # departed (first, if it also diverged later)
+            raise FlightDeparted(ex.index * Ts, x_k[ex.index], f"{names[k]}: {ex.reason}",
+                                 PLANT_STATE_NAMES)
         meta = {"plant": plant_kind, "noise": bool(noise),
                 "noise_sigma": dict(zip(MEASURED_NAMES, sigma.tolist(), strict=True)),
                 "plant_dt_s": Ts / n_sub, "pid": gains.as_dict(), "flight_index": k,

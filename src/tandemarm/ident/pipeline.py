@@ -64,7 +64,6 @@ Progress goes through the optional ``progress(str)`` callback; nothing here prin
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Callable
@@ -77,6 +76,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from tandemarm import published
+from tandemarm.files import jsonable, write_json
 from tandemarm.ident.excitation import chirp, filtered_square_wave
 from tandemarm.ident.fit import FitResult, ModelStructure, fit_state_space, model_cost
 from tandemarm.ident.flight import (
@@ -861,36 +861,16 @@ def analyze_records(records: list, gains: PIDGains, references: dict, config: Id
             "timings": timings, "fit_ranges": band}
 
 
-def _finite(x):
-    """JSON-safe: arrays to lists, complex to [re, im], non-finite floats to None."""
-    if isinstance(x, dict):
-        return {(k if isinstance(k, str) else "/".join(map(str, k))): _finite(v)
-                for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_finite(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _finite(x.tolist())
-    if isinstance(x, complex | np.complexfloating):
-        return [_finite(float(np.real(x))), _finite(float(np.imag(x)))]
-    if isinstance(x, np.bool_ | bool):
-        return bool(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, float | np.floating):
-        return float(x) if math.isfinite(x) else None
-    return x
-
-
 def _fit_json(fit: FitResult) -> dict:
     return {
         "n_params": int(fit.theta.size), "param_names": list(fit.param_names),
         "theta": fit.theta, "cramer_rao": fit.cramer_rao,
         "cramer_rao_percent": fit.cramer_rao_percent,
         "insensitivity_percent": fit.insensitivity_percent,
-        "J_pairs": {f"{o}/{i}": v for (o, i), v in fit.J_pairs.items()},
+        "J_pairs": dict(fit.J_pairs),
         "J_total": fit.J_total, "J_ave": fit.J_ave,
-        "pair_omega_range_rad_s": {f"{o}/{i}": [float(w.min()), float(w.max())]
-                                   for (o, i), w in fit.pair_omega.items()},
+        "pair_omega_range_rad_s": {pair: [float(w.min()), float(w.max())]
+                                   for pair, w in fit.pair_omega.items()},
         "delays_s": fit.delays, "success": fit.success, "nfev": fit.nfev,
         "fisher_well_conditioned": fit.fisher_well_conditioned,
         "flagged": list(fit.flagged()), "A": fit.A, "B": fit.B,
@@ -901,7 +881,7 @@ def _summary(res: IdentificationResult) -> dict:
     fit = res.fit
     cr = fit.cramer_rao_percent[np.isfinite(fit.cramer_rao_percent)]
     val = res.validation
-    return _finite({
+    return jsonable({
         "paper": "Zhang et al. 2020, section 2.4, eqs. 18-20 (J_TIC = 0.1596 claimed)",
         "seed": res.seed, "plant": res.plant_kind, "sample_time_s": res.sample_time,
         "config": res.config.as_dict(), "pid": res.gains.as_dict(),
@@ -915,7 +895,7 @@ def _summary(res: IdentificationResult) -> dict:
         "frf": {"windows_s": list(res.frf.windows), "omega_rad_s": [float(res.frf.omega[0]),
                                                                     float(res.frf.omega[-1])],
                 "n_frequencies": int(res.frf.omega.size)},
-        "J_pairs": {f"{o}/{i}": v for (o, i), v in fit.J_pairs.items()},
+        "J_pairs": dict(fit.J_pairs),
         "J_ave": fit.J_ave, "J_total": fit.J_total,
         "J_max_pair": max(fit.J_pairs.values()),
         "cr_percent_range": [float(cr.min()), float(cr.max())] if cr.size else None,
@@ -936,7 +916,8 @@ def write_summary(result: IdentificationResult, path: str | Path) -> Path:
 
     The summary holds the settings, PID gains, excitation, J per pair and J_ave, CR% range,
     TIC, both fit stages, the eq. (19)-structure fit, the reference models and their costs,
-    the verification and the ground-truth comparison (non-finite numbers as ``null``).
+    the verification and the ground-truth comparison (:mod:`tandemarm.files`' conventions:
+    NaN as ``null``, ±∞ as ``"inf"``, complex numbers as ``{"real", "imag"}``).
 
     Parameters
     ----------
@@ -950,8 +931,5 @@ def write_summary(result: IdentificationResult, path: str | Path) -> Path:
     Path
         The file written.
     """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(result.summary(), indent=2, allow_nan=False))
-    return p
+    return write_json(Path(path), result.summary())
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tandemarm.files import new_figure, save_figure
 from tandemarm.ident.flight import OUTPUT_NAMES
 from tandemarm.ident.frf import model_frf
 
@@ -37,15 +38,6 @@ _STYLE = {  # reference name -> (label, line style, colour)
     "truth": ("truth", "--", "tab:purple"),
     "eq19": ("eq. (19)", "-.", "0.5"),
 }
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def plot_frequency_responses(result, path: str | Path, pairs=MAIN_PAIRS,
@@ -70,7 +62,6 @@ def plot_frequency_responses(result, path: str | Path, pairs=MAIN_PAIRS,
     Path
         The file written.
     """
-    plt = _plt()
     frf = result.frf
     om = frf.omega
     Ts = result.sample_time
@@ -82,7 +73,8 @@ def plot_frequency_responses(result, path: str | Path, pairs=MAIN_PAIRS,
             A, B = result.references[name]
             models[name] = model_frf(A, B, C, None, om, delays=delays)
     n = len(pairs)
-    fig, axes = plt.subplots(3, n, figsize=(3.1 * n, 7.6), sharex=True, squeeze=False)
+    fig = new_figure(3.1 * n, 7.6)
+    axes = fig.subplots(3, n, sharex=True, squeeze=False)
     for col, (o, i) in enumerate(pairs):
         io, ii = frf.index(o, i)
         H = frf.H[io, ii]
@@ -126,11 +118,7 @@ def plot_frequency_responses(result, path: str | Path, pairs=MAIN_PAIRS,
     fig.suptitle(title or f"frequency responses, {result.plant_kind} plant (shaded: fit range; "
                  f"models with the T_s/2 hold delay)", fontsize=10)
     fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_time_validation(result, path: str | Path, models=("identified", "jacobian"),
@@ -153,10 +141,10 @@ def plot_time_validation(result, path: str | Path, models=("identified", "jacobi
     Path
         The file written.
     """
-    plt = _plt()
     val = result.validation
     t, y = val["t"], val["y_test"]
-    fig, axes = plt.subplots(9, 1, figsize=(9.0, 13.0), sharex=True)
+    fig = new_figure(9.0, 13.0)
+    axes = fig.subplots(9, 1, sharex=True)
     scale = np.array([1.0] * 3 + [np.degrees(1.0)] * 6)
     units = ["m/s"] * 3 + ["deg/s"] * 3 + ["deg"] * 3
     drawn = [m for m in models if m in val["y_sim"]]
@@ -182,8 +170,4 @@ def plot_time_validation(result, path: str | Path, models=("identified", "jacobi
     fig.suptitle(title or f"time-domain verification, filtered 3-2-1-1 square waves in u_alt, "
                  f"u_rol, u_pit, u_yaw in turn\n{head}", fontsize=10)
     fig.tight_layout(rect=(0.0, 0.0, 0.93, 0.97))
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
+    return save_figure(fig, path, dpi=110)

@@ -514,7 +514,7 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
       S = D − Bᵀ X (3×3, the arm's inertia as seen with the base free; positive definite
       with M, so no pivoting), q̈ = S⁻¹ (r_q − Bᵀ x_r), a = x_r − X q̈. Less arithmetic
       (no 9×9 elimination): the faster form inside a loop that XLA:CPU compiles as one
-      function (a single closed-loop run, :mod:`tandemarm._xla`), 2.2 against 4.0 µs per
+      function (a single closed-loop run, :mod:`tandemarm.xla`), 2.2 against 4.0 µs per
       evaluation there, but 12.8 against 7.5 µs run kernel by kernel (a scan of 2000
       evaluations; ``benchmarks/bench_profile_plant.py`` has both rows).
 

@@ -79,11 +79,15 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from tandemarm import _xla
+from tandemarm import xla
+from tandemarm.control.arm import computed_torque
+from tandemarm.control.estimator import imu_sigma
 from tandemarm.model.actuators import joint_torque_limits
 from tandemarm.model.multibody import link_inertias
 from tandemarm.model.plant import STATE_NAMES, Env, mixer, plant_actuated
+from tandemarm.model.rotations import euler_to_rotation
 from tandemarm.params import Params
+from tandemarm.sim.envelope import first_nonfinite
 from tandemarm.sim.integrate import SimulationDiverged, rk4_step
 
 __all__ = [
@@ -304,12 +308,12 @@ class Loop:
 
     def _run_batch(self, params, bparams, x0, exo, batched: bool):
         # the plant's linear solver by how XLA:CPU runs the loop (multibody.forward_dynamics):
-        # a single run with one plant step per sample is one function (tandemarm._xla), a
+        # a single run with one plant step per sample is one function (tandemarm.xla), a
         # batch (or a longer body) runs kernel by kernel
         if batched:
             return jax.vmap(functools.partial(self._run_one, solver="gauss-jordan"),
                             in_axes=(None, 0, 0, 0))(params, bparams, x0, exo)
-        one_function = self.n_sub == 1 and _xla.in_effect()
+        one_function = self.n_sub == 1 and xla.in_effect()
         return self._run_one(params, bparams, x0, exo,
                              solver="blocks" if one_function else "gauss-jordan")
 
@@ -377,12 +381,13 @@ class Loop:
 
 
 def check_result(res: LoopResult, ts: float) -> None:
-    """Raise :class:`SimulationDiverged` for the first run whose state became non-finite."""
+    """Raise :class:`SimulationDiverged` for the first run whose state became non-finite
+    (:func:`tandemarm.sim.envelope.first_nonfinite` of its flags ``ok``)."""
     ok = res.ok.reshape(-1, res.ok.shape[-1])
     xs = res.x.reshape(-1, *res.x.shape[-2:])
     for i in range(ok.shape[0]):
-        if not ok[i].all():
-            k = int(np.argmin(ok[i]))
+        k = first_nonfinite(ok[i])
+        if k is not None:
             err = SimulationDiverged(k * ts, xs[i, k], STATE_NAMES)
             if ok.shape[0] > 1:
                 err.args = (f"run {i} of the batch: {err.args[0]}",)
@@ -442,8 +447,6 @@ def imu_noise(params: Params, n: int, seed: int) -> np.ndarray:
     :func:`tandemarm.control.estimator.imu_sigma`; seeded NumPy PCG64, a stream of its own
     (``seed`` is spawned apart from :func:`sensor_noise`'s, so adding the IMU changes no other
     noise)."""
-    from tandemarm.control.estimator import imu_sigma
-
     if not (isinstance(seed, int | np.integer) and seed >= 0):
         raise ValueError(f"seed = {seed!r}: must be a non-negative integer")
     rng = np.random.default_rng([int(seed), 0x1A4])
@@ -459,8 +462,6 @@ def imu_block(delay: int = 0) -> Block:
     delayed by ``delay`` whole samples like :func:`sensor_block`. The IMU sits at the vehicle
     CG. bp: ``ts`` [s].
     """
-    from tandemarm.model.rotations import euler_to_rotation
-
     if not (isinstance(delay, int) and 0 <= delay <= 100):
         raise WiringError(f"IMU delay = {delay!r} samples: allowed 0..100")
 
@@ -554,7 +555,7 @@ def l1_block() -> Block:
     with 1 the predictor also takes the command the actuators' limits will clip this sample
     (docs/simulation.md, "Actuator-aware predictor").
     """
-    from tandemarm.control import l1
+    from tandemarm.control import l1  # lazy (heavy): python-control, SciPy's signal
 
     def init(params, bp):
         return l1.init(bp["l1"])
@@ -698,8 +699,6 @@ def composite_block_params(design, *, adaptive: bool, arm=None,
         Whether the L1 predictor takes the actuators' clipping as a known input (default
         :data:`SAT_AWARE`); False is the L1 loop of eqs 29–56 as printed.
     """
-    from tandemarm.control.arm import computed_torque
-
     f = jnp.asarray
     xt9 = f(np.asarray(design.x_trim)[list(XB_INDEX)])
     inner = {"Kb": f(design.Kb), "Kf": f(design.Kf), "C": f(design.C),

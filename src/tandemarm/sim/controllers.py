@@ -31,6 +31,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from tandemarm.control.composite import design_composite, retune_for_l1
+from tandemarm.control.wbc import design_wbc
+from tandemarm.sim.closed_loop import composite_block_params, composite_loop
+from tandemarm.sim.wbc_loop import wbc_block_params, wbc_loop
+
 __all__ = ["CONTROLLERS", "Controller", "controller", "designs_for", "names", "register"]
 
 
@@ -94,61 +99,35 @@ def names() -> tuple[str, ...]:
 # ------------------------------------------------------------------------ the paper's ones
 
 
-def _composite_loop(ts, delay, n_sub):
-    from tandemarm.sim.closed_loop import composite_loop
-
-    return composite_loop(ts, delay, n_sub)
-
-
 def _composite_params(adaptive: bool) -> Callable[[Any], dict[str, Any]]:
     def bp(design) -> dict[str, Any]:
-        from tandemarm.sim.closed_loop import composite_block_params
-
         return composite_block_params(design, adaptive=adaptive)
 
     return bp
 
 
 def _composite_design(params, gains: str = "ours", progress=None):
-    from tandemarm.control.composite import design_composite
-
     return design_composite(params, gains, progress=progress)
 
 
 def _retuned_design(params, gains: str = "ours", progress=None):
-    from tandemarm.control.composite import retune_for_l1
-
     return retune_for_l1(_composite_design(params, gains, progress), progress=progress)
 
 
-def _wbc_loop(ts, delay, n_sub):
-    from tandemarm.sim.wbc_loop import wbc_loop
-
-    return wbc_loop(ts, delay, n_sub)
-
-
-def _wbc_params(design) -> dict[str, Any]:
-    from tandemarm.sim.wbc_loop import wbc_block_params
-
-    return wbc_block_params(design)
-
-
 def _wbc_design(params, gains: str = "ours", progress=None):
-    from tandemarm.control.wbc import design_wbc
-
     return design_wbc(params, progress=progress)
 
 
 register(Controller("bc", "BC", "basic controller: H∞ inner loop + outer PD (eqs 21-28)",
-                    "composite", _composite_loop, _composite_params(False), _composite_design,
+                    "composite", composite_loop, _composite_params(False), _composite_design,
                     "tab:blue"))
 register(Controller("ac", "AC", "adaptive controller: BC + L1 loop (eqs 29-56)", "composite",
-                    _composite_loop, _composite_params(True), _composite_design, "tab:red"))
+                    composite_loop, _composite_params(True), _composite_design, "tab:red"))
 register(Controller("ac-rt", "AC-rt", "AC with the outer PD retuned for the L1 filter "
-                    "(audit C3)", "composite", _composite_loop, _composite_params(True),
+                    "(audit C3)", "composite", composite_loop, _composite_params(True),
                     _retuned_design, "tab:orange"))
 register(Controller("wbc", "WBC", "tandemarm's whole-body controller (docs/wbc.md)", "wbc",
-                    _wbc_loop, _wbc_params, _wbc_design, "tab:green"))
+                    wbc_loop, wbc_block_params, _wbc_design, "tab:green"))
 
 
 def designs_for(names_: tuple[str, ...], params, gains: str, designs: Mapping[str, Any] | None,

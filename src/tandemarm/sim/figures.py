@@ -32,6 +32,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from tandemarm.files import new_figure, save_figure
+from tandemarm.params import load_params
+from tandemarm.sim.controllers import CONTROLLERS
+from tandemarm.sim.envelope import LOST_CONTROL, trajectory_exit
+
 __all__ = [
     "POSITION_BOUND_M",
     "TILT_BOUND_RAD",
@@ -49,25 +54,22 @@ __all__ = [
     "write_figures",
 ]
 
-#: A run counts as diverged where the vehicle is this far from the origin [m] …
-POSITION_BOUND_M = 100.0
-#: … or rolled or pitched beyond this [rad] (flipped), or its state stopped being finite.
-TILT_BOUND_RAD = math.pi / 2
+#: A run counts as diverged where the vehicle is this far from the origin [m] (Euclidean) …
+POSITION_BOUND_M = LOST_CONTROL.distance_m
+#: … or rolled or pitched beyond this [rad] (flipped), or its state stopped being finite
+#: (:data:`tandemarm.sim.envelope.LOST_CONTROL`, where the reasons for the numbers are).
+TILT_BOUND_RAD = LOST_CONTROL.tilt_rad
 
 
 
 def _color(ctrl: str, default: str = "0.4") -> str:
     """Trace colour of a registered controller (:mod:`tandemarm.sim.controllers`)."""
-    from tandemarm.sim.controllers import CONTROLLERS
-
     c = CONTROLLERS.get(ctrl)
     return c.color if c is not None else default
 
 
 def _name(ctrl: str) -> str:
     """Short label of a registered controller, the name itself otherwise."""
-    from tandemarm.sim.controllers import CONTROLLERS
-
     c = CONTROLLERS.get(ctrl)
     return c.label if c is not None else ctrl
 _DPI = 120
@@ -90,8 +92,6 @@ class ActuatorLimits(NamedTuple):
 def actuator_limits(params=None) -> ActuatorLimits:
     """The limits of ``params`` (default :func:`tandemarm.params.load_params`)."""
     if params is None:
-        from tandemarm.params import load_params
-
         params = load_params()
     mx = params.mixer
     return ActuatorLimits(float(mx.omega_min), float(mx.omega_max), float(mx.delta_max),
@@ -102,32 +102,16 @@ def actuator_limits(params=None) -> ActuatorLimits:
 
 
 def divergence_index(tr: Mapping[str, np.ndarray]) -> int | None:
-    """Index of the first sample after which a run is diverged, or None.
+    """Index of the first sample at which a run is diverged, or None.
 
-    Diverged: the loop flagged the state non-finite (``ok`` False), or the state after the
-    sample is non-finite, farther than :data:`POSITION_BOUND_M` from the origin or tilted
-    beyond :data:`TILT_BOUND_RAD` in roll or pitch.
+    Diverged: outside :data:`tandemarm.sim.envelope.LOST_CONTROL`
+    (:func:`tandemarm.sim.envelope.trajectory_exit`, as :func:`tandemarm.sim.metrics.
+    lost_control`): the loop flagged the state non-finite (``ok`` False), or the state at the
+    sample is non-finite, farther than :data:`POSITION_BOUND_M` from the origin (Euclidean)
+    or tilted beyond :data:`TILT_BOUND_RAD` in roll or pitch.
     """
-    n = int(np.shape(tr.get("t", np.zeros(0)))[0])
-    if n == 0:
-        return None
-    bad = np.zeros(n, dtype=bool)
-    if "ok" in tr:
-        ok = np.asarray(tr["ok"]).reshape(-1)
-        m = min(n, ok.shape[0])
-        bad[:m] |= ~ok[:m].astype(bool)
-    if "x" in tr:
-        x = np.asarray(tr["x"], dtype=float)
-        xs = x[1:n + 1] if x.shape[0] > n else x[:n]  # the state after each sample
-        m = xs.shape[0]
-        if m and xs.ndim == 2:
-            with np.errstate(invalid="ignore"):
-                b = ~np.all(np.isfinite(xs), axis=1)
-                if xs.shape[1] >= 5:
-                    b |= np.any(np.abs(xs[:, 0:3]) > POSITION_BOUND_M, axis=1)
-                    b |= np.any(np.abs(xs[:, 3:5]) > TILT_BOUND_RAD, axis=1)
-            bad[:m] |= b
-    return int(np.argmax(bad)) if bad.any() else None
+    ex = trajectory_exit(tr, LOST_CONTROL)
+    return None if ex is None else ex.index
 
 
 def divergence_time(tr: Mapping[str, np.ndarray]) -> float | None:
@@ -213,21 +197,6 @@ def _mark_divergence(ax, ctrl: str, tr: Mapping[str, np.ndarray]) -> None:
     td = divergence_time(tr)
     if td is not None:
         ax.axvline(td, color=_color(ctrl, "0.3"), ls=":", lw=1.0)
-
-
-def _new_figure(w: float, h: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(w, h), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig, path: str | os.PathLike[str], dpi: int) -> Path:
-    from tandemarm.sim.io import atomic_write
-
-    return atomic_write(Path(path), lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))
 
 
 def _title(result, what: str) -> str:
@@ -334,13 +303,13 @@ def plot_steps(result, path: str | os.PathLike[str], *, dpi: int = _DPI) -> Path
     Path
         The file written.
     """
-    fig = _new_figure(11.0, 7.0)
+    fig = new_figure(11.0, 7.0, layout="constrained")
     axes = fig.subplots(2, 2, sharex=True).ravel()
     _pose_panels(result, axes, lambda name: _run_label(result, name))
     for ax in axes[2:]:
         ax.set_xlabel("t (s)")
     fig.suptitle(_title(result, "step responses (cf. paper Fig. 16)"))
-    return _save(fig, path, dpi)
+    return save_figure(fig, path, dpi)
 
 
 @_quiet
@@ -360,13 +329,13 @@ def plot_tracking(result, path: str | os.PathLike[str], *, dpi: int = _DPI) -> P
     -------
     Path
     """
-    fig = _new_figure(10.0, 9.0)
+    fig = new_figure(10.0, 9.0, layout="constrained")
     axes = fig.subplots(4, 1, sharex=True)
     label = _run_label(result)
     _pose_panels(result, axes, lambda name: label)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(_title(result, "platform position and heading (cf. paper Fig. 17)"))
-    return _save(fig, path, dpi)
+    return save_figure(fig, path, dpi)
 
 
 @_quiet
@@ -385,7 +354,7 @@ def plot_joints(result, path: str | os.PathLike[str], *, dpi: int = _DPI) -> Pat
     -------
     Path
     """
-    fig = _new_figure(10.0, 7.5)
+    fig = new_figure(10.0, 7.5, layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
     trs = _trajs(result, _run_label(result))
     for j, ax in enumerate(axes):
@@ -407,7 +376,7 @@ def plot_joints(result, path: str | os.PathLike[str], *, dpi: int = _DPI) -> Pat
         _legend(ax)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(_title(result, "joint motions (cf. paper Fig. 18)"))
-    return _save(fig, path, dpi)
+    return save_figure(fig, path, dpi)
 
 
 @_quiet
@@ -441,7 +410,7 @@ def plot_disturbance(result, path: str | os.PathLike[str], *, controller: str = 
         raise ValueError(f"scenario {result.scenario.name}: no {controller!r} run to plot")
     tr = result.traj[(label, controller)]
     t = np.asarray(tr["t"], dtype=float)
-    fig = _new_figure(12.0, 11.0)
+    fig = new_figure(12.0, 11.0, layout="constrained")
     axes = fig.subplots(len(_L1_ROWS), 2, sharex=True)
     series = (("f_hat", "f̂ (L1 estimate)", "tab:red", "-"),
               ("f_lumped", "lumped disturbance", "k", "--"),
@@ -474,7 +443,7 @@ def plot_disturbance(result, path: str | os.PathLike[str], *, controller: str = 
     axes[-1, 1].set_xlabel("t (s)")
     who = _label(controller, tr)
     fig.suptitle(_title(result, f"disturbance estimation, {who} (cf. paper Fig. 19)"))
-    return _save(fig, path, dpi)
+    return save_figure(fig, path, dpi)
 
 
 @_quiet
@@ -500,7 +469,7 @@ def plot_end_effector(result, path: str | os.PathLike[str], *, run: str | None =
     Path
     """
     run = _run_label(result) if run is None else run
-    fig = _new_figure(13.0, 8.5)
+    fig = new_figure(13.0, 8.5, layout="constrained")
     gs = fig.add_gridspec(3, 2, width_ratios=(1.6, 1.0))
     ax_t = [fig.add_subplot(gs[0, 0])]
     ax_t += [fig.add_subplot(gs[k, 0], sharex=ax_t[0]) for k in (1, 2)]
@@ -582,7 +551,7 @@ def plot_end_effector(result, path: str | os.PathLike[str], *, run: str | None =
     cf = f" (cf. paper Fig. {fig_no})" if fig_no else ""
     which = f", run '{run}'" if len(result.scenario.runs) > 1 else ""
     fig.suptitle(_title(result, result.scenario.title + which + cf))
-    return _save(fig, path, dpi)
+    return save_figure(fig, path, dpi)
 
 
 @_quiet
@@ -611,7 +580,7 @@ def plot_actuators(result, path: str | os.PathLike[str], *, run: str | None = No
     label = _run_label(result) if run is None else run
     trs = _trajs(result, label)
     ncol = max(1, len(trs))
-    fig = _new_figure(6.0 * ncol + 1.0, 8.0)
+    fig = new_figure(6.0 * ncol + 1.0, 8.0, layout="constrained")
     axes = np.asarray(fig.subplots(3, ncol, sharex=True, squeeze=False))
     rpm = 30.0 / math.pi
     rows = (("omega", "sat_omega", rpm, "rotor speed (rpm)", ("fu", "fl", "ru", "rl"),
@@ -652,7 +621,7 @@ def plot_actuators(result, path: str | os.PathLike[str], *, run: str | None = No
             _legend(ax)
         axes[-1, col].set_xlabel("t (s)")
     fig.suptitle(_title(result, f"actuator usage, run '{label}' (limits dotted)"))
-    return _save(fig, path, dpi)
+    return save_figure(fig, path, dpi)
 
 
 # --------------------------------------------------------------------------- all of them

@@ -16,6 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from tandemarm.model.plant import STATE_NAMES, plant
+from tandemarm.sim.envelope import first_nonfinite
+
 __all__ = ["BAD_STATE", "PLANT_DT", "SimulationDiverged", "check_finite", "integrate", "rk4_step",
            "simulate"]
 
@@ -79,17 +82,15 @@ def integrate(f: Callable[[Array, Array], Array], x0: Array, us: Array, dt: floa
 
 def check_finite(traj: Array, oks: Array, dt: float, names: tuple[str, ...] | None = None
                  ) -> None:
-    """Raise :class:`SimulationDiverged` if any step of a run was non-finite."""
-    oks_np = np.asarray(oks)
-    if not oks_np.all():
-        k = int(np.argmin(oks_np))  # first failing step
+    """Raise :class:`SimulationDiverged` if any step of a run was non-finite
+    (:func:`tandemarm.sim.envelope.first_nonfinite` of the flags ``oks``)."""
+    k = first_nonfinite(oks)  # first failing step
+    if k is not None:
         raise SimulationDiverged(k * dt, np.asarray(traj[k]), names)
 
 
 @partial(jax.jit, static_argnames=("dt", "joint_mode"))
 def _plant_run(params: Any, x0: Array, us: Array, env: Any, dt: float, joint_mode: str):
-    from tandemarm.model.plant import plant
-
     return integrate(lambda x, u: plant(params, x, u, env, joint_mode), x0, us, dt)
 
 
@@ -101,8 +102,6 @@ def simulate(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
     ``dt`` and ``joint_mode``; ``params`` and ``env`` are traced. With ``check`` a
     non-finite state raises :class:`SimulationDiverged` with the time and last finite state.
     """
-    from tandemarm.model.plant import STATE_NAMES
-
     try:
         dt_f = float(dt)
     except (TypeError, ValueError):

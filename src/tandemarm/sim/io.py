@@ -31,22 +31,19 @@ reader never sees a half-written file.
 from __future__ import annotations
 
 import base64
-import contextlib
 import json
-import math
 import os
-import secrets
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tandemarm.files import atomic_write, jsonable
+
 __all__ = [
     "FORMAT",
-    "atomic_write",
     "column_layout",
-    "jsonable",
     "load_metadata",
     "load_trajectories",
     "save_results",
@@ -136,47 +133,6 @@ def column_layout(key: str, trailing: tuple[int, ...]) -> tuple[list[str], list[
     return names, [""] * size
 
 
-def jsonable(obj: Any) -> Any:
-    """A strict-JSON copy of ``obj``: NumPy scalars and arrays become Python numbers and
-    lists, tuples lists, NaN ``None``, ±∞ the strings ``"inf"``/``"-inf"``; mapping keys
-    become strings (tuple keys joined with ``"|"``)."""
-    if isinstance(obj, Mapping):
-        return {("|".join(map(str, k)) if isinstance(k, tuple) else str(k)): jsonable(v)
-                for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        if math.isnan(v):
-            return None
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return v
-    if obj is None or isinstance(obj, str):
-        return obj
-    return str(obj)
-
-
-def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary file beside ``path`` and rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def _blob(a: np.ndarray) -> dict[str, Any]:
     a = np.ascontiguousarray(a)
     return {"dtype": a.dtype.str, "shape": list(a.shape),
@@ -190,7 +146,7 @@ def _unblob(d: Mapping[str, Any]) -> np.ndarray:
 
 def _scenario_table(result) -> tuple[Any, dict[str, Any]]:
     """The Arrow table and the metadata dict of one ScenarioResult."""
-    import pyarrow as pa
+    import pyarrow as pa  # lazy (heavy): pyarrow, kept off the CLI's start
 
     sc = result.scenario
     trajs = list(result.traj.items())
@@ -315,7 +271,7 @@ def save_results(results: Mapping[str, Any], out_dir: str | os.PathLike[str]) ->
         A trajectory without ``t``, a signal whose per-sample shape differs between runs, or
         two signals mapping to the same column name.
     """
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # lazy (heavy): pyarrow, kept off the CLI's start
 
     out = Path(out_dir)
     written: list[Path] = []
@@ -339,7 +295,7 @@ def load_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
     ValueError
         The file was not written by :func:`save_results`.
     """
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # lazy (heavy): pyarrow, kept off the CLI's start
 
     md = pq.read_schema(path).metadata or {}
     if _META_KEY not in md:
@@ -365,7 +321,7 @@ def load_trajectories(path: str | os.PathLike[str]
         The same keys, shapes, dtypes and values as the ``traj`` that was saved: ``t`` (N,)
         [s], ``x`` (N + 1, 18), the signals (N, …).
     """
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # lazy (heavy): pyarrow, kept off the CLI's start
 
     meta = load_metadata(path)
     table = pq.read_table(path)

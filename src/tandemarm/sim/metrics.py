@@ -28,7 +28,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tandemarm.model import multibody as mb
+from tandemarm.model.actuators import joint_torque_limits
+from tandemarm.model.multibody import end_effector
+from tandemarm.model.plant import Env, mixer, plant_actuated
+from tandemarm.model.rotations import euler_to_rotation
 from tandemarm.params import Params
+from tandemarm.published import PAPER_CLAIMS
+from tandemarm.sim.closed_loop import XB_INDEX
+from tandemarm.sim.envelope import LOST_CONTROL, trajectory_exit
 
 __all__ = [
     "LOST_ATTITUDE_DEG",
@@ -49,19 +57,11 @@ _L1_STATES = ("u", "v", "w", "p", "q", "r", "phi", "theta")
 
 
 def _ee_world(params: Params, x):
-    from tandemarm.model.multibody import end_effector
-    from tandemarm.model.rotations import euler_to_rotation
-
     R = euler_to_rotation(x[3], x[4], x[5])
     return x[0:3] + R @ end_effector(params.arm, x[12:15])
 
 
 def _derivatives(params: Params, x, omega, delta, tau, wind, payload):
-    from tandemarm.model import multibody as mb
-    from tandemarm.model.actuators import joint_torque_limits
-    from tandemarm.model.plant import Env, plant_actuated
-    from tandemarm.model.rotations import euler_to_rotation
-
     lo, hi = joint_torque_limits(params, x[15:18])
     xdot = plant_actuated(params, x, omega, delta, jnp.clip(tau, lo, hi), Env(wind, payload))[0]
     R = euler_to_rotation(x[3], x[4], x[5])
@@ -80,10 +80,6 @@ def _derivatives(params: Params, x, omega, delta, tau, wind, payload):
 
 def _trim_inputs(params: Params, xt, ub):
     """Rotor speeds, vane angles and joint holding torques at the hover trim (arm at rest)."""
-    from tandemarm.model import multibody as mb
-    from tandemarm.model.plant import mixer
-    from tandemarm.model.rotations import euler_to_rotation
-
     om, de = mixer(params, ub)
     R = euler_to_rotation(xt[3], xt[4], xt[5])
     g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
@@ -171,8 +167,6 @@ def derived(params: Params, design, tr: dict[str, np.ndarray], pre=None
     out = {"ee": np.asarray(ee), "f_arm": f_arm, "xdot": np.asarray(xdot)}
     l1 = getattr(design, "l1", None) or {}
     if "A_ad" in l1 and "u_ref" in tr:
-        from tandemarm.sim.closed_loop import XB_INDEX
-
         idx = [XB_INDEX[i] for i in l1["keep"]]
         xb = np.asarray(tr["x"][:n])[:, idx] - np.asarray(design.x_trim)[idx]
         xbd = np.asarray(xdot)[:, idx]
@@ -181,18 +175,20 @@ def derived(params: Params, design, tr: dict[str, np.ndarray], pre=None
     return out
 
 
-LOST_ATTITUDE_DEG = 90.0  # deg, |φ| or |θ| beyond this: the vehicle has lost control
-LOST_DISTANCE_M = 100.0  # m from the origin: likewise
+#: deg, |φ| or |θ| beyond this: the vehicle has lost control (:data:`tandemarm.sim.envelope.
+#: LOST_CONTROL`, where the reason for the number is)
+LOST_ATTITUDE_DEG = LOST_CONTROL.tilt_deg
+#: m from the origin (Euclidean): likewise
+LOST_DISTANCE_M = LOST_CONTROL.distance_m
 
 
-def lost_control(tr: dict[str, np.ndarray]) -> float | None:
-    """First time [s] the run left the flight envelope (non-finite state, |φ| or |θ| >
-    :data:`LOST_ATTITUDE_DEG`, or farther than :data:`LOST_DISTANCE_M`), else None."""
-    x = tr["x"][: tr["t"].shape[0]]
-    bad = (~np.asarray(tr["ok"], bool) | ~np.all(np.isfinite(x), axis=1)
-           | (np.degrees(np.abs(x[:, 3:5])).max(axis=1) > LOST_ATTITUDE_DEG)
-           | (np.linalg.norm(x[:, 0:3], axis=1) > LOST_DISTANCE_M))
-    return float(tr["t"][np.argmax(bad)]) if bad.any() else None
+def lost_control(tr: Mapping[str, np.ndarray]) -> float | None:
+    """First time [s] the run left the flight envelope :data:`tandemarm.sim.envelope.
+    LOST_CONTROL` (non-finite state, |φ| or |θ| > :data:`LOST_ATTITUDE_DEG`, or farther
+    than :data:`LOST_DISTANCE_M` from the origin, judged on the state at each sample), else
+    None (:func:`tandemarm.sim.envelope.trajectory_exit`)."""
+    ex = trajectory_exit(tr, LOST_CONTROL)
+    return None if ex is None else float(tr["t"][ex.index])
 
 
 def lost_runs(metrics: Mapping[str, Mapping[str, Any]]) -> list[tuple[str, str, str, float]]:
@@ -278,9 +274,11 @@ def _limits(params: Params, tr: dict[str, np.ndarray]) -> dict[str, Any]:
 
 
 def scenario_metrics(params: Params, sc, traj: dict, controllers) -> dict[str, Any]:
-    """JSON-ready metrics of one scenario (module docstring) with the paper's claims."""
-    from tandemarm.sim.scenarios import PAPER_CLAIMS, STEP_T, STEPS
+    """JSON-ready metrics of one scenario (module docstring) with the paper's claims.
 
+    Scenario 1's steps (axis, amplitude) and their time are read from ``sc.info`` (``steps``,
+    ``step_time_s``): the scenario is data, and this module does not import its builder."""
+    steps = [(str(a), float(amp)) for a, amp in sc.info.get("steps", ())]
     m: dict[str, Any] = {"scenario": sc.name, "title": sc.title, "duration_s": sc.duration,
                          "info": sc.info, "runs": {}}
     for (label, c), tr in traj.items():
@@ -296,9 +294,9 @@ def scenario_metrics(params: Params, sc, traj: dict, controllers) -> dict[str, A
                                       strict=True))
         r["max_abs_error"]["psi_deg"] = float(np.degrees(np.abs(e[:, 3]).max()))
         if sc.name == "1":
-            ax, i, amp = next(s for s in STEPS if label.startswith(s[0] + " "))
-            y = x[:, 5] if ax == "psi" else x[:, i]
-            r["step"] = step_response(t, y, STEP_T, float(y[0]), amp)
+            ax, amp = next(s for s in steps if label.startswith(s[0] + " "))
+            y = x[:, 5] if ax == "psi" else x[:, "xyz".index(ax)]
+            r["step"] = step_response(t, y, float(sc.info["step_time_s"]), float(y[0]), amp)
             r["step"]["axis"], r["step"]["amplitude"] = ax, amp
             if ax == "psi":
                 r["step"]["steady_state_error"] = math.degrees(r["step"]["steady_state_error"])
@@ -341,7 +339,7 @@ def scenario_metrics(params: Params, sc, traj: dict, controllers) -> dict[str, A
     if sc.name == "1":
         m["response_time_5pct_s"] = {
             c: {s[0]: m["runs"][f"{s[0]} step"][c]["step"]["response_time_5pct_s"]
-                for s in STEPS} for c in controllers}
+                for s in steps} for c in controllers}
         m["paper_response_s"] = PAPER_CLAIMS["scenario1_response_s"]
     if sc.name.startswith("3") or sc.name == "4":
         m["ee_error_max_norm_m"] = {c: m["runs"][sc.runs[0].label][c]["ee_error"]["max_norm_m"]
@@ -386,3 +384,13 @@ def push_response(t: np.ndarray, e: np.ndarray, t_on: float, t_off: float,
             "max_displacement_release_m": d_off, "recovery_release_s": r_off,
             "error_before_m": float(before.max()) if before.size else math.nan,
             "band_m": band}
+
+
+def get_nested(d: Any, *keys: Any) -> Any:
+    """``d[k1][k2]…`` through nested mappings (a metrics dict), or None where a key is
+    missing."""
+    for k in keys:
+        if not isinstance(d, Mapping) or k not in d:
+            return None
+        d = d[k]
+    return d

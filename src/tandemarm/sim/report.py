@@ -2,8 +2,9 @@
 
 :func:`render_markdown` turns ``run_scenarios`` results into one Markdown document:
 
-* the runs that diverged (:func:`tandemarm.sim.figures.divergence_time`, or the loop's
-  non-finite flag in the metrics), flagged wherever their numbers appear;
+* the runs that diverged (:func:`tandemarm.sim.figures.divergence_time`, or the metrics'
+  ``lost_control_at_s``: outside :data:`tandemarm.sim.envelope.LOST_CONTROL`), flagged
+  wherever their numbers appear;
 * Table 3 (scenario 2): RMSE of x, y, z [m] and ψ [deg], ours and the paper's, the AC/BC
   ratios and the paper's claim that the adaptive loop reduces the lateral error by more than
   40 %;
@@ -28,7 +29,16 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["PAPER_LATERAL_REDUCTION", "fmt", "get_nested", "render_markdown", "run_status"]
+from tandemarm.params import load_params
+from tandemarm.published import PAPER_CLAIMS
+from tandemarm.sim.controllers import CONTROLLERS
+from tandemarm.sim.envelope import LOST_CONTROL
+from tandemarm.sim.figures import divergence_time, figure_names
+from tandemarm.sim.metrics import get_nested, scenario_metrics
+from tandemarm.sim.scenarios import STEPS
+from tandemarm.sim.targets import render_targets, target_values
+
+__all__ = ["PAPER_LATERAL_REDUCTION", "fmt", "render_markdown", "run_status"]
 
 #: The paper's claim on Table 3: the adaptive loop reduces the lateral (y) RMSE by more
 #: than this fraction.
@@ -40,8 +50,6 @@ class _Names:
     """Controller name → its short label (the registry's, :mod:`tandemarm.sim.controllers`)."""
 
     def __getitem__(self, c: str) -> str:
-        from tandemarm.sim.controllers import CONTROLLERS
-
         return CONTROLLERS[c].label if c in CONTROLLERS else c
 
     def get(self, c: str, default: str | None = None) -> str:
@@ -77,15 +85,6 @@ def fmt(v: Any, digits: int = 4) -> str:
     return s[1:] if s.startswith("-") and not s.strip("-0.") else s  # no "-0.0000"
 
 
-def get_nested(d: Any, *keys: Any) -> Any:
-    """``d[k1][k2]…`` through nested mappings, or None where a key is missing."""
-    for k in keys:
-        if not isinstance(d, Mapping) or k not in d:
-            return None
-        d = d[k]
-    return d
-
-
 def _num(v: Any) -> float | None:
     if isinstance(v, bool) or v is None:
         return None
@@ -103,9 +102,6 @@ def _metrics(res) -> tuple[dict[str, Any], str | None]:
     if "runs" in m:
         return dict(m), None
     try:
-        from tandemarm.params import load_params
-        from tandemarm.sim.metrics import scenario_metrics
-
         return scenario_metrics(load_params(), res.scenario, res.traj, res.controllers), None
     except Exception as exc:  # the report still lists what it can
         return dict(m), f"metrics could not be computed: {type(exc).__name__}: {exc}"
@@ -113,14 +109,13 @@ def _metrics(res) -> tuple[dict[str, Any], str | None]:
 
 def run_status(tr: Mapping[str, Any], metrics: Mapping[str, Any] | None = None
                ) -> float | None:
-    """Time [s] at which a run diverged, or None: the earlier of
-    :func:`~tandemarm.sim.figures.divergence_time` of the trajectory and the metrics'
-    ``limits.diverged_at_s`` (the loop's non-finite flag)."""
-    from tandemarm.sim.figures import divergence_time
-
+    """Time [s] at which a run diverged (left :data:`tandemarm.sim.envelope.LOST_CONTROL`),
+    or None: the earlier of :func:`~tandemarm.sim.figures.divergence_time` of the trajectory
+    and the metrics' ``limits.lost_control_at_s`` (:func:`tandemarm.sim.metrics.
+    lost_control`, the same test where the metrics were computed)."""
     times = [divergence_time(tr)]
-    if metrics is not None and get_nested(metrics, "limits", "finite") is False:
-        times.append(_num(get_nested(metrics, "limits", "diverged_at_s")))
+    if metrics is not None and get_nested(metrics, "limits", "lost_control"):
+        times.append(_num(get_nested(metrics, "limits", "lost_control_at_s")))
     times = [t for t in times if t is not None]
     return min(times) if times else None
 
@@ -154,7 +149,6 @@ class _Ctx:
 
 
 def _section_table3(ctx: _Ctx) -> list[str]:
-    from tandemarm.sim.scenarios import PAPER_CLAIMS
 
     res = ctx.res
     label = ctx.first_label()
@@ -215,7 +209,6 @@ def _section_table3(ctx: _Ctx) -> list[str]:
 
 
 def _section_steps(ctx: _Ctx) -> list[str]:
-    from tandemarm.sim.scenarios import PAPER_CLAIMS, STEPS
 
     res = ctx.res
     paper = get_nested(ctx.metrics, "paper_response_s") or PAPER_CLAIMS["scenario1_response_s"]
@@ -254,7 +247,6 @@ def _section_steps(ctx: _Ctx) -> list[str]:
 
 
 def _section_ee(ctx: _Ctx) -> list[str]:
-    from tandemarm.sim.scenarios import PAPER_CLAIMS
 
     res = ctx.res
     name = res.scenario.name
@@ -396,8 +388,9 @@ def render_markdown(results: Mapping[str, Any],
     diverged = [f"- Scenario {n}, run '{lb}', {_NAME.get(c, c)}: diverged at t = {td:.2f} s"
                 for n, ctx in ctxs.items() for (lb, c), td in ctx.div.items() if td is not None]
     if diverged:
-        out += ["**Diverged runs** (non-finite state, more than 100 m from the origin, or "
-                "tilted beyond 90°); their numbers below are not meaningful:", "",
+        out += [f"**Diverged runs** (non-finite state, more than {LOST_CONTROL.distance_m:g} m "
+                f"from the origin, or tilted beyond {LOST_CONTROL.tilt_deg:g}°); their numbers "
+                "below are not meaningful:", "",
                 *diverged, ""]
     if notes:
         out += ["Notes:", "", *notes, ""]
@@ -411,8 +404,6 @@ def render_markdown(results: Mapping[str, Any],
     if "4" in ctxs:
         out += _section_push(ctxs["4"])
     if any("wbc" in ctx.res.controllers for ctx in ctxs.values()):
-        from tandemarm.sim.targets import render_targets, target_values
-
         vals = {c: target_values({n: ctx.metrics for n, ctx in ctxs.items()}, c)
                 for c in next(iter(ctxs.values())).res.controllers}
         out += ["## Targets of the whole-body controller (issue 13), this run", "",
@@ -433,8 +424,6 @@ def render_markdown(results: Mapping[str, Any],
                    "posture reshaped (governor)"], rows)
     out.append("")
     if figures is None:
-        from tandemarm.sim.figures import figure_names
-
         figs = figure_names(results)
         out += ["## Figures", "", "(file names as written by `write_figures`)", ""]
     else:

@@ -24,7 +24,7 @@ every choice below is ours and stated):
 ``"3.1"``, ``"3.2"``, ``"3.3"`` — end-effector trajectory in the Y–Z plane
     25 s. From the initial posture (gripper 0.39 m below the CG) through :data:`EE_POINTS`
     (Σb, m) and back, with 3 s at each point: joint-space quintic moves of 1.5 s between the
-    closed-form inverse-kinematics solutions of the points (:func:`_ee_path`). The reference
+    closed-form inverse-kinematics solutions of the points (:func:`ee_path`). The reference
     of the gripper in the earth frame is the vehicle's ideal hover pose plus the forward
     kinematics of that joint reference. 3.1 nominal; 3.2 a
     100 g object grasped at t = 1 s at the initial posture (the arm controller is told its
@@ -59,13 +59,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tandemarm.params import Params
+from tandemarm.control.arm import inverse_kinematics
+from tandemarm.control.composite import placeholder_design, retune_for_l1
+from tandemarm.control.wbc import placeholder_wbc
+from tandemarm.model.multibody import end_effector, gripper_jacobian
+from tandemarm.params import Params, load_params
+from tandemarm.sim import metrics as met
+from tandemarm.sim.closed_loop import SAT_AWARE, imu_noise, sensor_noise
+from tandemarm.sim.controllers import controller, designs_for
+from tandemarm.sim.controllers import names as registered
 
 __all__ = [
     "CONTROLLERS",
     "EE_POINTS",
     "JOINT_CORNER_HZ",
-    "PAPER_CLAIMS",
     "PAPER_SCENARIOS",
     "PUSHES",
     "SCENARIOS",
@@ -74,6 +81,7 @@ __all__ = [
     "ScenarioResult",
     "build_scenario",
     "compile_scenarios",
+    "ee_path",
     "random_joint_motion",
     "run_scenarios",
 ]
@@ -101,14 +109,6 @@ PUSHES = (("push up", (0.0, 0.0, -1.0)), ("push back", (-1.0, 0.0, 0.0)),
           ("push side", (0.0, -1.0, 0.0)))
 GUST_ALTITUDE = 2.0  # m, hover height for the Dryden scales (scenario 3.3)
 
-#: The paper's claims (section 4) that the generated tables put beside ours.
-PAPER_CLAIMS: dict[str, Any] = {
-    "table3_rmse": {"bc": {"x": 0.0981, "y": 0.1359, "z": 0.0759, "psi_deg": 8.8462},
-                    "ac": {"x": 0.0782, "y": 0.0810, "z": 0.0750, "psi_deg": 9.0389}},
-    "scenario1_response_s": {"bc": {"x": 4.0, "y": 4.0, "z": 3.0, "psi": 2.5},
-                             "ac": {"x": 2.5, "y": 2.0, "z": 3.0, "psi": 2.5}},
-    "scenario3_ee_error_m": {"3.1": 0.01, "3.2": 0.02},
-}
 
 
 @dataclass(frozen=True)
@@ -173,7 +173,7 @@ def random_joint_motion(params: Params, n: int, ts: float, seed: int,
     # chain: x1' = (-x1 + η)/τ, x2' = (-x2 + x1)/τ, x3' = (-x3 + x2)/τ ; s = x3
     A = (np.diag([-1.0, -1.0, -1.0]) + np.diag([1.0, 1.0], -1)) / tau
     Bw = np.array([1.0 / tau, 0.0, 0.0])
-    import scipy.linalg
+    import scipy.linalg  # lazy (heavy): SciPy (~0.2 s), kept off the CLI's start
 
     Phi = scipy.linalg.expm(A * ts)
     P = scipy.linalg.solve_continuous_lyapunov(A, -np.outer(Bw, Bw))  # unit-intensity noise
@@ -203,7 +203,7 @@ def random_joint_motion(params: Params, n: int, ts: float, seed: int,
     return out
 
 
-def _ee_path(params: Params, n: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
+def ee_path(params: Params, n: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
     """Gripper path (n, 3) in Σb and the joint references (n, 9) of scenario 3.
 
     Joint-space quintic moves between the inverse-kinematics solutions of the waypoints (the
@@ -211,9 +211,6 @@ def _ee_path(params: Params, n: int, ts: float) -> tuple[np.ndarray, np.ndarray]
     need an unbounded elbow acceleration); the gripper reference is the forward kinematics of
     the joint reference, so the two are consistent. Derivatives are exact.
     """
-    from tandemarm.control.arm import inverse_kinematics
-    from tandemarm.model.multibody import end_effector
-
     q0 = np.asarray(params.arm.q0, dtype=float)
     qs = [q0]
     for p in EE_POINTS:
@@ -238,6 +235,7 @@ def build_scenario(name: str, params: Params, *, ts: float = 0.01, seed: int = 0
                    gust: str = "light") -> Scenario:
     """The exogenous signals of scenario ``name`` (module docstring); wind and random
     motions seeded by ``seed``."""
+    # lazy (heavy): SciPy's signal and stats, kept off the CLI's start
     from tandemarm.env.wind import V_REF, dryden_series, wind_ned
 
     if name not in SCENARIOS:
@@ -264,9 +262,6 @@ def build_scenario(name: str, params: Params, *, ts: float = 0.01, seed: int = 0
                         {"corner_hz": JOINT_CORNER_HZ, "seed": seed,
                          "joint_margin_deg": JOINT_MARGIN_DEG})
     if name == "4":
-        from tandemarm.control.arm import inverse_kinematics
-        from tandemarm.model.multibody import end_effector
-
         q0 = np.asarray(params.arm.q0, dtype=float)
         qh = inverse_kinematics(params.arm, np.asarray(EE_POINTS[0], float), q0)
         t = np.arange(n) * ts
@@ -284,7 +279,7 @@ def build_scenario(name: str, params: Params, *, ts: float = 0.01, seed: int = 0
                         {"force_N": PUSH_FORCE, "push_on_s": PUSH_ON, "push_off_s": PUSH_OFF,
                          "gripper_b_m": list(EE_POINTS[0]),
                          "directions": {lb: list(d) for lb, d in PUSHES}})
-    path, q = _ee_path(params, n, ts)
+    path, q = ee_path(params, n, ts)
     payload = zeros.copy()
     wind = calm
     info: dict[str, Any] = {"points_b_m": [list(p) for p in EE_POINTS], "move_s": EE_MOVE_S,
@@ -338,8 +333,6 @@ class _Batch:
 
 
 def _check_args(names, controllers, seed) -> tuple[list[str], tuple[str, ...]]:
-    from tandemarm.sim.controllers import names as registered
-
     names = list(dict.fromkeys(names))
     bad = [n for n in names if n not in SCENARIOS]
     if bad or not names:
@@ -356,8 +349,6 @@ def _gripper_targets(params: Params, q: np.ndarray, origin: np.ndarray) -> np.nd
     """Gripper target (N, 9) [p, ṗ, p̈] in the earth frame for the joint path ``q`` (N, 9)
     flown from the ideal hover pose at ``origin`` (level, heading 0): the forward kinematics
     and its exact time derivatives (J q̇, J q̈ + J̇ q̇)."""
-    from tandemarm.model.multibody import end_effector, gripper_jacobian
-
     def fk(z):
         return end_effector(params.arm, z)
 
@@ -376,8 +367,6 @@ def _signals(name: str, r_i: int, run: RunSpec, params: Params, origin, n_max: i
              noise: bool) -> dict[str, np.ndarray]:
     """Every exogenous signal of one run (:data:`~tandemarm.sim.closed_loop.
     SCENARIO_EXOGENOUS`), padded to ``n_max`` samples (the last reference held at rest)."""
-    from tandemarm.sim.closed_loop import imu_noise, sensor_noise
-
     n = run.p_ref.shape[0]
     pad = n_max - n
     base = {"p_ref": run.p_ref, "q_ref": run.q_ref, "payload": run.payload,
@@ -406,8 +395,6 @@ def _batches(names, params, designs: dict[str, Any], controllers, seed, noise, d
              n_sub, say, sat_aware=None, ts: float | None = None, x0=None
              ) -> tuple[dict[str, Scenario], list[_Batch], int]:
     """The scenarios' signals and one batch per loop structure (controller group)."""
-    from tandemarm.sim.controllers import controller
-
     ts = float(next(iter(designs.values())).ts if ts is None else ts)
     delay_n = round(float(params.sensor.delay) / ts) if delay else 0
     say(f"building scenario signals {', '.join(names)} (seed {seed})")
@@ -447,10 +434,6 @@ def _batches(names, params, designs: dict[str, Any], controllers, seed, noise, d
 
 def _placeholders(params: Params, controllers, like) -> dict[str, Any]:
     """A design of the right structure for each controller (compiling ahead of the design)."""
-    from tandemarm.control.composite import placeholder_design
-    from tandemarm.control.wbc import placeholder_wbc
-    from tandemarm.sim.controllers import controller
-
     out = {}
     for c in controllers:
         if like is not None and c in like:
@@ -483,9 +466,6 @@ def compile_scenarios(names: Sequence[str], params: Params | None = None, *,
     float
         Seconds spent.
     """
-    from tandemarm.params import load_params
-    from tandemarm.sim import metrics as met
-
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
     params = load_params() if params is None else params
@@ -548,11 +528,6 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
     -------
     dict name → ScenarioResult
     """
-    from tandemarm.params import load_params
-    from tandemarm.sim import metrics as met
-    from tandemarm.sim.closed_loop import SAT_AWARE
-    from tandemarm.sim.controllers import designs_for
-
     say = progress or (lambda s: None)
     params = load_params() if params is None else params
     names, controllers = _check_args(names, controllers, seed)
@@ -561,8 +536,6 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
         for c in ("bc", "ac"):
             given.setdefault(c, design)
         if "ac-rt" in controllers and "ac-rt" not in given:
-            from tandemarm.control.composite import retune_for_l1
-
             given["ac-rt"] = retune_for_l1(design, progress=say)
     designs = designs_for(controllers, params, gains, given, progress=say)
     scen, batches, delay_n = _batches(names, params, designs, controllers, seed, noise, delay,

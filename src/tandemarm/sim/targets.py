@@ -20,8 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from tandemarm.sim.metrics import lost_runs
-from tandemarm.sim.report import get_nested
+from tandemarm.params import load_params, to_dict
+from tandemarm.sim.controllers import CONTROLLERS, designs_for
+from tandemarm.sim.metrics import get_nested, lost_runs
+from tandemarm.sim.scenarios import SCENARIOS, run_scenarios
+from tandemarm.trim import hover_trim
 
 __all__ = ["CORNERS", "TARGETS", "Target", "corner_params", "render_targets", "run_targets",
            "target_values"]
@@ -189,8 +192,6 @@ def render_targets(values: Mapping[str, Sequence[Mapping[str, float]]],
 
 
 def _label(c: str) -> str:
-    from tandemarm.sim.controllers import CONTROLLERS
-
     return CONTROLLERS[c].label if c in CONTROLLERS else c
 
 
@@ -203,8 +204,6 @@ CORNERS = {"vehicle.mass": 0.10, "vehicle.inertia": 0.10, "duct.k_t": 0.20,
 def corner_params(params, signs: Mapping[str, int]):
     """``params`` with each quantity of :data:`CORNERS` scaled by 1 ± its bound (``signs``
     maps a name to +1 or −1; missing names are left nominal)."""
-    from tandemarm.params import to_dict
-
     raw = to_dict(params)
     over = {}
     for name, rel in CORNERS.items():
@@ -234,11 +233,6 @@ def run_targets(seeds: Sequence[int], controllers: Sequence[str], params=None, *
         metrics}}; ``"corners"``: [{"signs", "values": {controller: values}}] when asked;
         ``"seconds"``.
     """
-    from tandemarm.params import load_params
-    from tandemarm.sim.controllers import designs_for
-    from tandemarm.sim.scenarios import SCENARIOS, run_scenarios
-    from tandemarm.trim import hover_trim
-
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
     params = load_params() if params is None else params

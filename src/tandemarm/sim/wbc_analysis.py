@@ -38,6 +38,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tandemarm.model import multibody as mb
+from tandemarm.model.multibody import end_effector
+from tandemarm.model.plant import Env, plant
+from tandemarm.model.rotations import euler_to_rotation
+from tandemarm.sim.closed_loop import imu_block
+from tandemarm.sim.wbc_loop import estimator_block, wbc_block, wbc_block_params
+
 __all__ = ["AMPLITUDES", "INPUTS", "linear_loop", "margins", "plant_model", "tustin_to_ct"]
 
 INPUTS = ("u_alt", "u_rol", "u_pit", "u_yaw", "tau_1", "tau_2", "tau_3")
@@ -49,15 +56,10 @@ AMPLITUDES = {"position": 0.05, "attitude": 0.02, "velocity": 0.3, "rate": 0.1,
 def plant_model(params, design, model: str = "central") -> tuple[np.ndarray, np.ndarray]:
     """Continuous-time (A (18, 18), B (18, 7)) of the plant at the design's hover trim,
     inputs [u_b, τ] (torque-driven joints, no wind); ``model`` as the module docstring."""
-    from tandemarm.model.plant import Env, plant
-
     if model not in ("central", "jacobian"):
         raise ValueError(f"model = {model!r}: allowed 'central', 'jacobian'")
     x0 = jnp.asarray(design.x_trim, dtype=float)
     # the joints' holding torques at the trim (the arm at rest)
-    from tandemarm.model import multibody as mb
-    from tandemarm.model.rotations import euler_to_rotation
-
     R = euler_to_rotation(x0[3], x0[4], x0[5])
     g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
     tau0 = mb.rnea(params, x0[12:15], jnp.zeros(9), jnp.zeros(9), g_b, 0.0)[6:9]
@@ -81,7 +83,7 @@ def plant_model(params, design, model: str = "central") -> tuple[np.ndarray, np.
 
 
 def _zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    import scipy.linalg
+    import scipy.linalg  # lazy (heavy): SciPy (~0.2 s), kept off the CLI's start
 
     n, m = B.shape
     M = np.zeros((n + m, n + m))
@@ -126,9 +128,6 @@ def linear_loop(params, design, *, mode: str = "joint", model: str = "central",
     dict
         ``A, B, C`` (discrete, D = 0), ``ts``, ``n_plant``, ``inputs``.
     """
-    from tandemarm.sim.closed_loop import imu_block
-    from tandemarm.sim.wbc_loop import estimator_block, wbc_block, wbc_block_params
-
     if mode not in ("joint", "task"):
         raise ValueError(f"mode = {mode!r}: allowed 'joint', 'task'")
     ts = float(design.ts)
@@ -139,8 +138,6 @@ def linear_loop(params, design, *, mode: str = "joint", model: str = "central",
     x0 = jnp.asarray(design.x_trim, dtype=float)
     ee = jnp.zeros(9)
     if mode == "task":
-        from tandemarm.model.multibody import end_effector
-
         ee = ee.at[0:3].set(x0[0:3] + end_effector(params.arm, x0[12:15]))
     q_ref = jnp.concatenate([x0[12:15], jnp.zeros(6)])
     exo = {"p_ref": x0[jnp.array([0, 1, 2, 5])], "q_ref": q_ref, "ee_ref": ee,
@@ -221,6 +218,7 @@ def tustin_to_ct(A, B, C, D, ts: float) -> tuple[np.ndarray, ...]:
 def margins(lin: dict[str, Any], *, vehicle_only_multiloop: bool = True) -> dict[str, Any]:
     """Loop-at-a-time and multiloop margins of :func:`linear_loop`'s loop (module docstring),
     L = −K P (negative feedback); JSON-ready."""
+    # lazy (heavy): python-control, SciPy's signal, kept off the CLI's start
     import control
 
     from tandemarm.control.analysis import loop_margins

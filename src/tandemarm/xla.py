@@ -1,4 +1,5 @@
-"""The one XLA:CPU option tandemarm sets: compile a single simulation loop as one function.
+"""tandemarm's XLA settings: one XLA:CPU option (a single simulation loop compiled as one
+function) and the persistent compilation cache (:func:`enable_compilation_cache`).
 
 XLA:CPU runs a compiled program as a sequence of kernels ("thunks"), one per fused op. A
 closed-loop sample is ~560 small kernels, and calling them, with the two cores handing work
@@ -24,8 +25,13 @@ from __future__ import annotations
 
 import os
 import re
+import sys
+from pathlib import Path
 
-__all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "configure", "in_effect", "small_loop_bytes"]
+import jax
+
+__all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "cache_dir", "configure",
+           "enable_compilation_cache", "in_effect", "small_loop_bytes"]
 
 #: XLA:CPU's name for the per-iteration byte bound below which a loop is one function.
 SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
@@ -44,8 +50,6 @@ _LATE = False
 
 
 def _backends_exist() -> bool:
-    import sys
-
     xb = sys.modules.get("jax._src.xla_bridge")
     check = getattr(xb, "backends_are_initialized", None)
     return bool(check()) if check is not None else False
@@ -83,3 +87,26 @@ def in_effect() -> bool:
     backends. The closed loop picks the plant's solver by it."""
     b = small_loop_bytes()
     return b is not None and b > 1024 and not _LATE
+
+
+#: Seconds of compilation above which a program goes to the persistent cache.
+CACHE_MIN_COMPILE_S = 0.5
+
+
+def cache_dir() -> Path:
+    """The persistent compilation cache: ``$TANDEMARM_CACHE``, else
+    ``~/.cache/tandemarm/jax`` (the design cache sits beside it, ``…/designs``)."""
+    return Path(os.environ.get("TANDEMARM_CACHE", Path.home() / ".cache" / "tandemarm" / "jax"))
+
+
+def enable_compilation_cache() -> None:
+    """Keep compiled programs on disk (:func:`cache_dir`), so a second ``tandemarm`` process
+    of the same shapes skips XLA; a cache folder that cannot be made (a read-only home) runs
+    without it."""
+    cache = cache_dir()
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", str(cache))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
+    except OSError:  # read-only home: run without the persistent cache
+        pass
