@@ -60,6 +60,34 @@ def test_wiring_errors_name_the_signal():
         Loop([_blk("a", ["x"], ["omega", "delta", "tau"])], exo, ts=0.0)
 
 
+def test_block_reads_another_blocks_parameters(params):
+    """A parameter coupling that is not a signal (``Block.reads``) is checked at wiring and
+    hands the reader the other block's own parameters (one copy)."""
+    from tandemarm.trim import hover_trim
+
+    exo = ("wind", "payload")
+    with pytest.raises(WiringError, match="reads the parameters of \\['ghost'\\]"):
+        Loop([Block("a", ("x",), ("omega", "delta", "tau"), lambda p, b: (),
+                    lambda p, b, s, sig: (s, {}), reads=("ghost",))], exo, ts=0.01)
+    tr = hover_trim(params)
+    src = Block("src", ("x",), ("omega", "delta"), lambda p, b: (),
+                lambda p, b, s, sig: (s, {"omega": b["omega"], "delta": b["delta"]}))
+    rd = Block("rd", ("x",), ("tau", "seen"), lambda p, b: (),
+               lambda p, b, s, sig: (s, {"tau": jnp.zeros(3), "seen": b["src"]["k"] * b["g"]}),
+               reads=("src",))
+    loop = Loop([src, rd], exo, ts=0.01)
+    from tandemarm.model.plant import mixer
+
+    om, de = mixer(params, jnp.asarray(tr.ub))
+    bp = {"src": {"omega": om, "delta": de, "k": jnp.asarray(3.0)}, "rd": {"g": 2.0}}
+    r = loop.run(params, bp, jnp.asarray(tr.x), {"wind": np.zeros((4, 3)),
+                                                  "payload": np.zeros(4)})
+    np.testing.assert_array_equal(r.signals["seen"], 6.0)
+    # the composite loop declares the L1 block's use of the inner block's gains
+    blocks = {b.name: b for b in composite_loop(0.01).blocks}
+    assert blocks["l1"].reads == ("inner",)
+
+
 def test_run_rejects_missing_exogenous(params, design):
     loop = composite_loop(design.ts)
     with pytest.raises(WiringError, match="missing"):

@@ -30,7 +30,7 @@ The composite controller (:func:`composite_loop`) has the blocks
     ``tau_d`` (exact discretization of 1/(τ s + 1)); the earth-frame velocity command is
     rotated by the measured heading into the body frame (the linear design assumes ψ = 0);
     the heading error is wrapped to ±π;
-``l1`` (y, r_b → u_ref)
+``l1`` (y, r_b, p_ref → u_ref, f_hat; reads the ``inner`` block's parameters)
     the L1 auxiliary loop (:mod:`tandemarm.control.l1`), on ``x_b − x_trim``; with the
     traced flag ``enabled = 0`` it passes ``r_b`` through (the basic controller, BC); with 1
     its output ``u_ad`` is the inner loop's reference (the adaptive controller, AC). Both
@@ -139,13 +139,20 @@ class WiringError(ValueError):
 
 @dataclass(frozen=True)
 class Block:
-    """One block of a closed loop (module docstring). ``init``/``step`` must be pure JAX."""
+    """One block of a closed loop (module docstring). ``init``/``step`` must be pure JAX.
+
+    ``reads`` names other blocks whose parameters this block also needs (a coupling that is
+    not a signal: the ``l1`` block predicts what the ``inner`` block will command). The
+    loop checks that they exist and hands them to ``step`` inside ``bp``, under each
+    block's name, so both blocks read one copy.
+    """
 
     name: str
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
     init: Callable[[Params, Any], Any]
     step: Callable[[Params, Any, Any, Mapping[str, Array]], tuple[Any, dict[str, Array]]]
+    reads: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -227,6 +234,11 @@ class Loop:
         names = [b.name for b in self.blocks]
         if len(set(names)) != len(names):
             raise WiringError(f"block names must be unique, got {names}")
+        for b in self.blocks:
+            bad = [r for r in b.reads if r not in names or r == b.name]
+            if bad:
+                raise WiringError(f"block {b.name!r} reads the parameters of {bad}: no such "
+                                  f"other block; blocks: {names}")
         have = {"x": "plant"} | {s: "exogenous" for s in self.exogenous}
         if len(set(self.exogenous)) != len(self.exogenous) or "x" in self.exogenous:
             raise WiringError(f"exogenous names must be unique and not 'x': {self.exogenous}")
@@ -263,11 +275,20 @@ class Loop:
                                   solver)[0]
         return f
 
+    @staticmethod
+    def _block_params(b: Block, bparams: Mapping[str, Any]) -> Any:
+        """Block ``b``'s parameters, with those of the blocks it :attr:`~Block.reads`."""
+        bp = bparams.get(b.name)
+        if not b.reads:
+            return bp
+        return {**(bp or {}), **{r: bparams.get(r) for r in b.reads}}
+
     def _run_one(self, params: Params, bparams: Mapping[str, Any], x0: Array,
                  exo: Mapping[str, Array], solver: str):
         f = self._plant_rhs(params, solver)
         h = self.ts / self.n_sub
-        states0 = {b.name: b.init(params, bparams.get(b.name)) for b in self.blocks}
+        bps = {b.name: self._block_params(b, bparams) for b in self.blocks}
+        states0 = {b.name: b.init(params, bps[b.name]) for b in self.blocks}
         layout: list[tuple[str, tuple[int, ...]]] = []  # recorded while tracing the body
 
         def body(carry, ex):
@@ -276,7 +297,7 @@ class Loop:
             sig["x"] = x
             new_states = {}
             for b in self.blocks:
-                st, out = b.step(params, bparams.get(b.name), states[b.name],
+                st, out = b.step(params, bps[b.name], states[b.name],
                                  {k: sig[k] for k in b.inputs})
                 new_states[b.name] = st
                 sig.update(out)
@@ -551,9 +572,10 @@ def l1_block() -> Block:
     bp: ``l1`` (:class:`~tandemarm.control.l1.L1Params`), ``enabled`` (0 or 1),
     ``x_trim9`` (9,) trim of x_b, ``u_ref_max`` (4,) bound on the inner loop's reference
     [m/s, m/s, m/s, rad/s] (``inf``: none); the predictor takes the bounded command.
-    ``inner`` (the inner block's parameters and ``Kf_inv``) and ``sat_aware`` (0 or 1):
-    with 1 the predictor also takes the command the actuators' limits will clip this sample
-    (docs/simulation.md, "Actuator-aware predictor").
+    ``sat_aware`` (0 or 1): with 1 the predictor also takes the command the actuators'
+    limits will clip this sample (docs/simulation.md, "Actuator-aware predictor"), which it
+    computes with the ``inner`` block's own parameters (the block :attr:`~Block.reads`
+    them: ``Kb``, ``Kf``, ``Kf_inv``, ...).
     """
     from tandemarm.control import l1  # lazy (heavy): python-control, SciPy's signal
 
@@ -579,13 +601,14 @@ def l1_block() -> Block:
         u_ref = e * u_cl + (1.0 - e) * jnp.clip(s["r_b"], -lim, lim)
         return st, {"u_ref": u_ref, "f_hat": st.f_hat * e}
 
-    return Block("l1", ("y", "r_b", "p_ref"), ("u_ref", "f_hat"), init, step)
+    return Block("l1", ("y", "r_b", "p_ref"), ("u_ref", "f_hat"), init, step, reads=("inner",))
 
 
 def inner_block() -> Block:
     """``y, u_ref, p_ref → u_b``: static H∞ loop of eq. (24) about the trim.
 
-    bp: ``Kb`` (4, 9), ``Kf`` (4, 4), ``C`` (4, 9), ``ub_trim`` (4,), ``x_trim9`` (9,).
+    bp: ``Kb`` (4, 9), ``Kf`` (4, 4), ``C`` (4, 9), ``ub_trim`` (4,), ``x_trim9`` (9,),
+    ``Kf_inv`` (4, 4) (K_f⁻¹, for the ``l1`` block, which reads these parameters).
     """
 
     def init(params, bp):
@@ -702,14 +725,14 @@ def composite_block_params(design, *, adaptive: bool, arm=None,
     f = jnp.asarray
     xt9 = f(np.asarray(design.x_trim)[list(XB_INDEX)])
     inner = {"Kb": f(design.Kb), "Kf": f(design.Kf), "C": f(design.C),
-             "ub_trim": f(design.ub_trim), "x_trim9": xt9}
+             "ub_trim": f(design.ub_trim), "x_trim9": xt9,
+             "Kf_inv": f(np.linalg.inv(np.asarray(design.Kf, float)))}
     return {
         "outer": {"kp": f(design.kp), "kd": f(design.kd), "tau_d": f(design.tau_d),
                   "a": f(math.exp(-design.ts / design.tau_d))},
         "l1": {"l1": design.l1_params(), "enabled": f(1.0 if adaptive else 0.0),
                "x_trim9": xt9, "u_ref_max": f(np.broadcast_to(np.asarray(u_ref_max, float),
                                                               (4,))),
-               "inner": {**inner, "Kf_inv": f(np.linalg.inv(np.asarray(design.Kf, float)))},
                "sat_aware": f(1.0 if sat_aware else 0.0)},
         "inner": inner,
         "arm": arm if arm is not None else computed_torque(ts=design.ts),
