@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: all setup test lint reproduce bench clean
+.PHONY: all setup test test-fast lint reproduce bench clean
 
 all: test
 
@@ -18,6 +18,12 @@ setup: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/pytest -q
+
+# the edit loop: every test but the end-to-end runs and the long compilations (`make test`,
+# which CI runs, has them all)
+test-fast: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/pytest -q -n 2 -m "not slow and not heavy"
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -129,6 +129,7 @@ def test_loop_margins_finds_every_crossing():
         assert pmv == pytest.approx(np.degrees(np.angle(-L(1j * wc))), abs=1e-8)
 
 
+@pytest.mark.heavy
 def test_disk_margin_matches_formula_and_control():
     L = control.ss(control.tf([4.0], [1, 2, 3, 1]))
     m = loop_margins(L)

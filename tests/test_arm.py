@@ -42,6 +42,7 @@ def test_ik_round_trip(params):
     assert worst < 1e-12
 
 
+@pytest.mark.heavy
 def test_ik_jax_vmap_grad(params):
     """ik_jax under vmap, and its Jacobian inverts the arm Jacobian at a regular point."""
     qs = jnp.asarray(_random_q(params, 16, seed=1))
@@ -138,6 +139,7 @@ def test_gains_place_poles():
     np.testing.assert_allclose(np.sort(roots.real), [-15.0, -15.0, -3.0], atol=1e-4)
 
 
+@pytest.mark.heavy
 def test_computed_torque_tracks_fixed_base(params):
     """Exact model: max |q − q_ref| < 1e-3 rad after 0.5 s (0.5 rad, 0.3 Hz on all joints;
     measured 8.0e-4 with the half-sample ZOH compensation, 1.6e-3 without)."""
@@ -146,6 +148,7 @@ def test_computed_torque_tracks_fixed_base(params):
     assert tau_max <= params.joint.torque_max + 1e-12
 
 
+@pytest.mark.heavy
 def test_computed_torque_payload_mismatch(params):
     """A 0.2 kg payload unknown to the controller (it doubles joint 3's inertia and gravity
     torque): the integral removes the offset of a held posture to < 1e-4 rad where the PD
@@ -163,6 +166,7 @@ def test_computed_torque_payload_mismatch(params):
     assert tau_max <= params.joint.torque_max + 1e-12
 
 
+@pytest.mark.heavy
 def test_computed_torque_saturates_and_antiwindup(params):
     """A large step: torques stay at ± torque_max; the integral is frozen while saturated."""
     p = params.replace(**{"joint.torque_max": 1.0})
@@ -175,6 +179,7 @@ def test_computed_torque_saturates_and_antiwindup(params):
     assert np.all(np.asarray(state.integral) == 0.0)
 
 
+@pytest.mark.heavy
 def test_computed_torque_cancels_platform_motion(params):
     """With the measured base motion, τ equals the floating-base inverse dynamics at q̈_cmd
     (ZOH prediction off so that the joint state enters as measured)."""

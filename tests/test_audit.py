@@ -17,6 +17,7 @@ def checks():
     return printed_controller_checks()
 
 
+@pytest.mark.heavy
 def test_printed_loop_eigenvalues_independent(checks):
     # assemble A − B K_b − B K_f C from the raw printed numbers with scipy, not the module
     for v in checks["variants"]:

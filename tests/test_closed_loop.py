@@ -60,32 +60,29 @@ def test_wiring_errors_name_the_signal():
         Loop([_blk("a", ["x"], ["omega", "delta", "tau"])], exo, ts=0.0)
 
 
-def test_block_reads_another_blocks_parameters(params):
+def test_block_reads_another_blocks_parameters():
     """A parameter coupling that is not a signal (``Block.reads``) is checked at wiring and
     hands the reader the other block's own parameters (one copy)."""
-    from tandemarm.trim import hover_trim
-
     exo = ("wind", "payload")
     with pytest.raises(WiringError, match="reads the parameters of \\['ghost'\\]"):
         Loop([Block("a", ("x",), ("omega", "delta", "tau"), lambda p, b: (),
                     lambda p, b, s, sig: (s, {}), reads=("ghost",))], exo, ts=0.01)
-    tr = hover_trim(params)
-    src = Block("src", ("x",), ("omega", "delta"), lambda p, b: (),
-                lambda p, b, s, sig: (s, {"omega": b["omega"], "delta": b["delta"]}))
-    rd = Block("rd", ("x",), ("tau", "seen"), lambda p, b: (),
-               lambda p, b, s, sig: (s, {"tau": jnp.zeros(3), "seen": b["src"]["k"] * b["g"]}),
+    src = _blk("src", ["x"], ["omega", "delta"])
+    rd = Block("rd", ("x",), ("tau",), lambda p, b: (), lambda p, b, s, sig: (s, {}),
                reads=("src",))
-    loop = Loop([src, rd], exo, ts=0.01)
-    from tandemarm.model.plant import mixer
-
-    om, de = mixer(params, jnp.asarray(tr.ub))
-    bp = {"src": {"omega": om, "delta": de, "k": jnp.asarray(3.0)}, "rd": {"g": 2.0}}
-    r = loop.run(params, bp, jnp.asarray(tr.x), {"wind": np.zeros((4, 3)),
-                                                  "payload": np.zeros(4)})
-    np.testing.assert_array_equal(r.signals["seen"], 6.0)
-    # the composite loop declares the L1 block's use of the inner block's gains
+    Loop([src, rd], exo, ts=0.01)  # wires
+    bp = {"src": {"k": 3.0}, "rd": {"g": 2.0}}
+    seen = Loop._block_params(rd, bp)  # what the loop hands to rd's init and step
+    assert seen == {"g": 2.0, "src": {"k": 3.0}} and seen["src"] is bp["src"]
+    assert Loop._block_params(src, bp) is bp["src"]  # a block that reads nothing: as given
+    # the composite loop declares the L1 block's use of the inner block's gains, and the
+    # L1 block's own parameters no longer carry a copy of them
     blocks = {b.name: b for b in composite_loop(0.01).blocks}
     assert blocks["l1"].reads == ("inner",)
+    from tandemarm.control.composite import placeholder_design
+
+    bps = composite_block_params(placeholder_design(), adaptive=True)
+    assert "inner" not in bps["l1"] and "Kf_inv" in bps["inner"]
 
 
 def test_run_rejects_missing_exogenous(params, design):

@@ -121,6 +121,7 @@ def _relative_drift(series: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(series - series[0], axis=1)) / np.linalg.norm(series[0]))
 
 
+@pytest.mark.heavy
 def test_momentum_conserved_under_internal_torques(torque_driven_run):
     """Linear and angular momentum constant over 10 s of arm motion: drift < 1e-8.
 

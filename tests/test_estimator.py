@@ -74,6 +74,7 @@ def _nees_runs(params, moving: bool, n_runs: int = 200, dur: float = 20.0):
     return np.asarray(nt), np.asarray(na), ep
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("moving", [False, True], ids=["hover", "moving"])
 def test_nees_is_consistent(params, moving):
     """Over 200 noise draws, the run-averaged NEES at instants 2 s apart lies inside the

@@ -75,6 +75,7 @@ def test_prescribed_equals_general_path():
         np.testing.assert_array_equal(a[6:], c["qdd"])
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("which", ["torque", "prescribed"])
 def test_fast_paths_vmap_and_jacfwd(which):
     cs = list(_cases(4, seed=3))

@@ -211,6 +211,7 @@ def test_divergence_time(results):
     assert td is not None and 0 < td < N * TS
 
 
+@pytest.mark.heavy
 def test_every_figure_writes_a_png_and_copes_with_divergence(results, params, tmp_path):
     pyplot_before = "matplotlib.pyplot" in sys.modules
     # AC diverged in every scenario but 3.1

@@ -158,6 +158,7 @@ def test_trim_roll_moment_is_the_vanes_moment_at_the_hover_trim(params):
         assert abs(float(M)) > abs(level)
 
 
+@pytest.mark.heavy
 def test_governor_reshapes_an_untrimmable_posture_and_passes_a_feasible_one(params, design):
     """A reference sweeping the arm out sideways to a posture whose static roll moment is
     beyond the limit is held at the limit (flagged), moves no faster than its catch-up
