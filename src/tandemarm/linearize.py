@@ -16,12 +16,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from tandemarm.params import Params
+from tandemarm.published import INPUT_NAMES, STATE_NAMES  # x_b and u_b of eq. (16)
 from tandemarm.trim import Trim, hover_trim, point_jacobians
 
 __all__ = ["INPUT_NAMES", "STATE_NAMES", "HoverModel", "linearize_hover"]
 
-STATE_NAMES = ("u", "v", "w", "p", "q", "r", "phi", "theta", "psi")
-INPUT_NAMES = ("u_alt", "u_rol", "u_pit", "u_yaw")
 # indices of x_b in the full 18-state vector of tandemarm.model.plant
 _IDX = np.array([6, 7, 8, 9, 10, 11, 3, 4, 5])
 

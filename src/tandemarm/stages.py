@@ -42,6 +42,7 @@ from tandemarm.control.wbc import design_wbc as _design_wbc
 from tandemarm.files import write_json, write_text
 from tandemarm.linearize import linearize_hover
 from tandemarm.params import Params
+from tandemarm.published import INPUT_NAMES
 from tandemarm.sim.figures import write_figures
 from tandemarm.sim.io import save_results
 from tandemarm.sim.report import render_markdown
@@ -82,7 +83,7 @@ def trim_record(tr: Any, params: Params) -> dict:
     return {
         "posture_deg": np.degrees(tr.x[12:15]).round(6).tolist(),
         "payload_kg": tr.payload,
-        "u_b": dict(zip(("u_alt", "u_rol", "u_pit", "u_yaw"), tr.ub.tolist(), strict=True)),
+        "u_b": dict(zip(INPUT_NAMES, tr.ub.tolist(), strict=True)),
         "rotor_speed_rpm": dict(zip(("front_upper", "front_lower", "rear_upper", "rear_lower"),
                                     rpm.tolist(), strict=True)),
         "vane_deg": dict(zip(("front", "rear"), np.degrees(tr.delta).tolist(), strict=True)),

@@ -96,6 +96,7 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from tandemarm import published
 from tandemarm.files import write_json
 from tandemarm.linearize import HoverModel, linearize_hover
 from tandemarm.model.plant import STATE_NAMES as PLANT_STATE_NAMES
@@ -127,9 +128,9 @@ __all__ = [
 ]
 
 #: Input channels of u_b (eq. 16).
-INPUT_NAMES: tuple[str, ...] = ("u_alt", "u_rol", "u_pit", "u_yaw")
+INPUT_NAMES: tuple[str, ...] = published.INPUT_NAMES
 #: Recorded outputs, in the paper's state order x_b (eq. 16).
-OUTPUT_NAMES: tuple[str, ...] = ("u", "v", "w", "p", "q", "r", "phi", "theta", "psi")
+OUTPUT_NAMES: tuple[str, ...] = published.STATE_NAMES
 #: What the flight computer measures each sample: position, attitude, body velocity, rates.
 MEASURED_NAMES: tuple[str, ...] = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w",
                                    "p", "q", "r")
