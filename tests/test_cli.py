@@ -117,3 +117,17 @@ def test_lost_runs_give_exit_status_3_and_are_named(capsys):
     assert "1 run lost control" in err and "4 push side bc at 9.19 s" in err
     metrics["4"]["runs"]["push side"]["bc"] = ok
     assert _lost_status("scenario", metrics) == status.OK
+
+
+def test_a_closed_pipe_is_not_an_error():
+    """``tandemarm trim --json | head -1``: the reader stops reading; the command ends quietly
+    with status 0 instead of printing a BrokenPipeError."""
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-m", "tandemarm.cli", "trim", "--json"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()  # no reader: the first write fails with EPIPE
+    _, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err.decode()
+    assert b"Error" not in err and b"Traceback" not in err, err.decode()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -365,6 +366,10 @@ def main(argv: list[str] | None = None) -> int:
     enable_compilation_cache()
     try:
         return args.fn(args)
+    except BrokenPipeError:  # the reader stopped reading (`tandemarm trim --json | head`)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # no second error when Python flushes stdout
+        return status.OK
     except KeyboardInterrupt:
         if args.debug:
             raise
