@@ -10,20 +10,23 @@ from tandemarm import published as pub
 from tandemarm.control import hinf
 from tandemarm.control.analysis import spectral_abscissa
 from tandemarm.control.composite import design_inner
+from tandemarm.control.hinf import synthesis
+from tandemarm.control.hinf.channels import objective_channels
+from tandemarm.control.hinf.plant import check_plant, reduce
 
 KEEP = [0, 1, 2, 3, 4, 5, 6, 7]  # the paper's states without psi
 
 
 def _paper_reduced():
-    plant, keep = hinf._reduce(
-        hinf._check_plant(pub.A, pub.B, pub.C, hinf.paper_disturbance_matrix()),
+    plant, keep = reduce(
+        check_plant(pub.A, pub.B, pub.C, hinf.paper_disturbance_matrix()),
         ("psi",), pub.STATE_NAMES)
     assert keep == KEEP
     return plant
 
 
 def _lqr_start(plant):
-    Kf, Kb = hinf._lqr_start(plant, np.ones(8), np.ones(4), 20.0)
+    Kf, Kb = synthesis._lqr_start(plant, np.ones(8), np.ones(4), 20.0)
     return Kf, Kb
 
 
@@ -67,7 +70,7 @@ def test_pd_controller_dc_and_high_frequency():
 def test_subgradient_matches_central_differences_at_simple_peak():
     plant = _paper_reduced()
     weights = hinf.default_weights()
-    chans = hinf._channels(plant, weights, "stacked")
+    chans = objective_channels(plant, weights, "stacked")
     Kf, Kb = _lqr_start(plant)
     K = np.hstack([Kf, -Kb])
     for ch in chans:
@@ -94,11 +97,11 @@ def test_subgradient_matches_central_differences_at_simple_peak():
 
 def test_objective_gradient_with_pole_penalty_active():
     plant = _paper_reduced()
-    chans = hinf._channels(plant, hinf.default_weights(), "stacked")
+    chans = objective_channels(plant, hinf.default_weights(), "stacked")
     kf_mask, kb_mask = np.ones((4, 4), bool), np.ones((4, 8), bool)
     # max_pole small enough that the penalty is active at the LQR start
-    prob = hinf._Problem(plant, chans, kf_mask, kb_mask, max_pole=2.0, min_decay=1e-2,
-                         pole_penalty=10.0)
+    prob = synthesis._Problem(plant, chans, kf_mask, kb_mask, max_pole=2.0, min_decay=1e-2,
+                              pole_penalty=10.0)
     Kf, Kb = _lqr_start(plant)
     assert np.abs(prob.poles(Kf, Kb)).max() > 2.0
     th = prob.pack(Kf, Kb)
