@@ -16,6 +16,7 @@ from tandemarm import load_params
 from tandemarm.sim.closed_loop import (
     Block,
     Loop,
+    Plant,
     WiringError,
     composite_block_params,
     composite_loop,
@@ -83,6 +84,33 @@ def test_block_reads_another_blocks_parameters():
 
     bps = composite_block_params(placeholder_design(), adaptive=True)
     assert "inner" not in bps["l1"] and "Kf_inv" in bps["inner"]
+
+
+def test_a_loop_flies_another_plant(params):
+    """A :class:`Plant` of one's own: wired by its own inputs, stepped by the same engine,
+    with its parameters from ``bparams["plant"]``. Here ẋ₀ = k u, ẋ₁ = x₀ (a double
+    integrator) under a constant command, where RK4 is exact: after N samples of ts,
+    x₀ = k u N ts and x₁ = k u (N ts)² / 2."""
+
+    def rhs(p, pp, x, held):
+        return jnp.zeros(18).at[0].set(pp["k"] * held[0][0]).at[1].set(x[0])
+
+    dbl = Plant(inputs=("u",), rhs=rhs)
+    gain = Block("gain", ("cmd",), ("u",), lambda p, b: (), lambda p, b, s, sig: (
+        s, {"u": jnp.atleast_1d(sig["cmd"])}))
+    with pytest.raises(WiringError, match="plant needs"):
+        Loop([_blk("a", ["x"], ["v"])], ("cmd",), ts=0.01, plant=dbl)
+    with pytest.raises(WiringError, match="named 'plant'"):
+        Loop([Block("plant", ("cmd",), ("u",), gain.init, gain.step)], ("cmd",), ts=0.01,
+             plant=dbl)
+    loop = Loop([gain], ("cmd",), ts=0.01, n_sub=3, plant=dbl)
+    n = 50
+    res = loop.run(params, {"plant": {"k": jnp.asarray(2.0)}}, np.zeros(18),
+                   {"cmd": np.full(n, 0.5)})
+    T = n * 0.01
+    np.testing.assert_allclose(res.x[-1, 0], 2.0 * 0.5 * T, rtol=1e-12)
+    np.testing.assert_allclose(res.x[-1, 1], 2.0 * 0.5 * T**2 / 2, rtol=1e-12)
+    assert "sat_speed" not in res.signals  # the vehicle's servo line is not this plant's
 
 
 def test_run_rejects_missing_exogenous(params, design):

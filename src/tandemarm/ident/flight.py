@@ -6,21 +6,30 @@ sweep signals performed in each of the input channels" and "low-pass filtered bi
 wave" inputs for the time-domain verification (Figure 10). This module flies those tests on the
 simulator instead of the vehicle:
 
-* **Plant**: the nonlinear model ``tandemarm.model.plant.plant(params, x, u, env,
-  "prescribed")`` (18 states, eqs. 1–15) with the arm held still by its servos (``u[4:7] = 0``
-  joint accelerations), calm air, started at the hover trim of `tandemarm.trim.hover_trim`
-  (eqs. 16–17); or, for tests of the identification itself, a *known linear* plant
-  ``ẋ_b = A x_b + B (u_b − u_trim)`` in the same loop (``plant="linear"``).
+* **Plant**: the nonlinear model (18 states, eqs. 1–15) with the arm held still by its servos
+  (zero joint accelerations, ``joint_mode="prescribed"``), calm air, started at the hover trim
+  of `tandemarm.trim.hover_trim` (eqs. 16–17); or, for tests of the identification itself, a
+  *known linear* plant ``ẋ_b = A x_b + B (u_b − u_trim)`` in the same loop
+  (``plant="linear"``, :data:`LINEAR_PLANT`).
 * **Flight computer**: every ``params.sensor.sample_time`` ``T_s`` (0.01 s) it reads the noisy
-  sensors, runs the PID and holds the command until the next sample (zero-order hold); the plant
-  is integrated with `tandemarm.sim.integrate.rk4_step` at ``PLANT_DT`` = 0.005 s in between,
-  all inside one ``jax.lax.scan`` (one compilation per plant kind, batch size and record length;
-  the parameters, gains and signals are traced).
+  sensors, runs the PID and holds the command until the next sample (zero-order hold). The
+  flights fly through the closed-loop engine of the scenarios, `tandemarm.sim.closed_loop.Loop`
+  (`flight_loop`: its ``sensor`` block, the `pid_block` below, its ``actuators`` block with the
+  rotor and vane limits), all flights of a call as one batch of one ``jax.lax.scan`` (one
+  compilation per plant kind, batch size and record length). The plant takes
+  :data:`FLIGHT_N_SUB` RK4 steps per sample (5 ms), where the scenarios take
+  `tandemarm.sim.closed_loop.N_SUB` (10 ms): the identification results of
+  docs/identification.md were computed at 5 ms, and 10 ms moves the identified model by up to
+  6e-5 relative (stage-2 parameters; J_total by 1.6e-5), so the step changes together with a
+  regeneration of those results.
 * **Excitation**: the injected signal enters at the actuator input,
   ``u_b = u_trim + u_pid + u_exc`` (one channel at a time for a sweep, as in flight tests).
-* **Sensors** (values from ``params.sensor``, sources in ``paper.toml``): white Gaussian noise per
-  sample, drawn from ``jax.random`` keys made from an integer seed (deterministic per seed and
-  flight index):
+* **Sensors** (values from ``params.sensor``, sources in ``paper.toml``; the scenarios' sensor
+  model, `tandemarm.sim.closed_loop.sensor_sigma` and ``sensor`` block): white Gaussian noise
+  per sample, drawn from ``jax.random`` keys made from an integer seed (deterministic per seed
+  and flight index; the scenarios draw theirs with NumPy, `~tandemarm.sim.closed_loop.
+  sensor_noise`: one generator for both would change every number of docs/identification.md,
+  left for that regeneration):
 
   - gyros: ``σ = gyro_noise_density · sqrt(bandwidth)`` (MPU-9250: 0.01 °/s/√Hz · √41 Hz =
     0.064 °/s = 1.12e-3 rad/s);
@@ -84,10 +93,10 @@ subclass `FlightDeparted`.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 
 import jax
@@ -100,16 +109,19 @@ from tandemarm import published
 from tandemarm.files import write_json
 from tandemarm.linearize import HoverModel, linearize_hover
 from tandemarm.model.plant import STATE_NAMES as PLANT_STATE_NAMES
-from tandemarm.model.plant import Env, plant
 from tandemarm.model.rotations import euler_to_rotation
 from tandemarm.params import Params
+from tandemarm.sim.closed_loop import Block, Loop, Plant, actuator_block, sensor_block, sensor_sigma
 from tandemarm.sim.envelope import HOVER_DEPARTURE
-from tandemarm.sim.integrate import PLANT_DT, SimulationDiverged, rk4_step
+from tandemarm.sim.integrate import SimulationDiverged
 from tandemarm.trim import Trim, hover_trim
 
 __all__ = [
     "DEFAULT_POLES",
+    "FLIGHT_EXOGENOUS",
+    "FLIGHT_N_SUB",
     "INPUT_NAMES",
+    "LINEAR_PLANT",
     "MAX_DISTANCE",
     "MAX_TILT",
     "MEASURED_NAMES",
@@ -120,9 +132,11 @@ __all__ = [
     "PIDGains",
     "closed_loop_matrices",
     "design_pid",
+    "flight_loop",
     "fly",
     "load_record",
     "noise_sigmas",
+    "pid_block",
     "save_record",
     "simulate_linear_flight",
 ]
@@ -134,6 +148,8 @@ OUTPUT_NAMES: tuple[str, ...] = published.STATE_NAMES
 #: What the flight computer measures each sample: position, attitude, body velocity, rates.
 MEASURED_NAMES: tuple[str, ...] = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w",
                                    "p", "q", "r")
+#: Plant RK4 steps per flight-computer sample (module docstring: 5 ms at T_s = 10 ms).
+FLIGHT_N_SUB = 2
 #: Plant kinds `fly` accepts.
 PLANTS: tuple[str, ...] = ("nonlinear", "linear")
 #: Default closed-loop poles of `design_pid` (rad/s, continuous time), per axis.
@@ -290,10 +306,7 @@ def noise_sigmas(params: Params) -> np.ndarray:
     Position ``position_noise`` (m), attitude ``attitude_noise`` (rad), body velocity
     ``velocity_noise`` (m/s), rates ``gyro_noise_density · sqrt(bandwidth)`` (rad/s).
     """
-    s = params.sensor
-    gyro = float(s.gyro_noise_density) * np.sqrt(float(s.bandwidth))
-    return np.repeat([float(s.position_noise), float(s.attitude_noise),
-                      float(s.velocity_noise), gyro], 3)
+    return sensor_sigma(params)[:12]
 
 
 @dataclass(frozen=True, eq=False)
@@ -311,7 +324,9 @@ class FlightRecord:
     t : numpy.ndarray
         Sample times (s), ``(n,)``.
     u_b : numpy.ndarray
-        Actual actuator input ``u_trim + u_pid + u_exc`` (normalized), ``(n, 4)``.
+        The flight computer's command ``u_trim + u_pid + u_exc`` (normalized), ``(n, 4)``;
+        the actuators take it as it is unless a rotor speed or vane hits its limit (the
+        samples where one did: ``meta["samples_clipped"]``, zero in the default flights).
     y : numpy.ndarray
         Measured ``[u v w p q r φ θ ψ]`` (m/s, rad/s, rad), ``(n, 9)``.
     position : numpy.ndarray
@@ -424,61 +439,60 @@ def load_record(path: str | Path) -> FlightRecord:
                         meta=rest, **arrays)
 
 
-# ------------------------------------------------------------------------------- the JAX loop
-def _linear_rhs(A, B, u_trim):
-    """18-state right-hand side whose x_b obeys ẋ_b = A x_b + B (u_b − u_trim)."""
-    def f(x, u):
-        xb = x[_XB]
-        dxb = A @ xb + B @ (u[0:4] - u_trim)
-        R = euler_to_rotation(x[3], x[4], x[5])
-        out = jnp.zeros(18)
-        out = out.at[0:3].set(R @ x[6:9])
-        return out.at[_XB].set(dxb)
+# ------------------------------------------------------------------------- the closed loop
+def pid_block() -> Block:
+    """``y, excitation → u_b``: the identification PID of `design_pid` plus the injected
+    signal, ``u_b = u_trim − K s + u_exc`` with ``s = [u v w p q r φ θ ψ, x_h y_h z, ∫x_h
+    ∫y_h ∫z]`` from the measurement (the position error rotated into the heading frame; the
+    integral by the rectangle rule over ``params.sensor.sample_time``).
 
-    return f
+    bp: ``K`` (4, 15), ``u_trim`` (4,).
+    """
+
+    def init(params, bp):
+        return jnp.zeros(3)
+
+    def step(params, bp, xi, s):
+        m = s["y"]  # measured [x y z φ θ ψ u v w p q r ...]
+        c, sn = jnp.cos(m[5]), jnp.sin(m[5])
+        pos = jnp.stack([c * m[0] + sn * m[1], -sn * m[0] + c * m[1], m[2]])
+        sv = jnp.concatenate([m[6:12], m[3:6], pos, xi])
+        ub = bp["u_trim"] - bp["K"] @ sv + s["excitation"]
+        return xi + params.sensor.sample_time * pos, {"u_b": ub}
+
+    return Block("pid", ("y", "excitation"), ("u_b",), init, step)
 
 
-@partial(jax.jit, static_argnames=("n_sub", "plant_kind"))
-def _fly_batch(params, x0, u_trim, K, sigma, lin_A, lin_B, excitation, keys, n_sub,
-               plant_kind):
-    """Batch of closed-loop flights (vmapped over ``excitation`` (b, n, 4) and ``keys``)."""
-    Ts = params.sensor.sample_time
-    dt = Ts / n_sub
-    env = Env(jnp.zeros(3), jnp.asarray(0.0))
-    if plant_kind == "nonlinear":
-        def f(x, u):
-            return plant(params, x, u, env, "prescribed")
-    else:
-        f = _linear_rhs(lin_A, lin_B, u_trim)
-    n = excitation.shape[1]
+def _linear_rhs(params, pp, x, held):
+    """18-state right-hand side whose x_b obeys ẋ_b = A x_b + B (u_b − u_trim) (pp: ``A``,
+    ``B``, ``u_trim``); the position follows the body velocity."""
+    xb = x[_XB]
+    dxb = pp["A"] @ xb + pp["B"] @ (held[0] - pp["u_trim"])
+    R = euler_to_rotation(x[3], x[4], x[5])
+    out = jnp.zeros(18)
+    out = out.at[0:3].set(R @ x[6:9])
+    return out.at[_XB].set(dxb)
 
-    def one(exc, key):
-        noise = jax.random.normal(key, (n, 12)) * sigma
 
-        def sample(carry, inp):
-            x, xi, ok = carry
-            d, nz = inp
-            m = x[0:12] + nz  # measured [x y z φ θ ψ u v w p q r]
-            c, s = jnp.cos(m[5]), jnp.sin(m[5])
-            pos = jnp.stack([c * m[0] + s * m[1], -s * m[0] + c * m[1], m[2]])
-            sv = jnp.concatenate([m[6:12], m[3:6], pos, xi])
-            ub = u_trim - K @ sv + d
-            u7 = jnp.concatenate([ub, jnp.zeros(3)])
+#: The known linear plant of ``plant_kind="linear"``: it takes the command ``u_b`` as it is.
+LINEAR_PLANT = Plant(inputs=("u_b",), rhs=_linear_rhs)
+#: Exogenous signals of the flight-test loops, per sample: ``noise`` (18, added to the state
+#: by the sensor), ``excitation`` (4, added to ``u_b``); the vehicle's loop also has
+#: ``tau_cmd`` (3, zero: the servos hold the arm still, joint accelerations prescribed),
+#: ``wind`` (3, calm) and ``payload`` (none).
+FLIGHT_EXOGENOUS = {"nonlinear": ("noise", "excitation", "tau_cmd", "wind", "payload"),
+                    "linear": ("noise", "excitation")}
 
-            def sub(xx, _):
-                return rk4_step(f, xx, u7, dt), None
 
-            xn, _ = jax.lax.scan(sub, x, None, length=n_sub)
-            fin = jnp.all(jnp.isfinite(xn))
-            ok_n = ok & fin
-            x_keep = jnp.where(ok_n, xn, x)
-            return (x_keep, xi + Ts * pos, ok_n), (x, m, ub, ok_n)
-
-        init = (x0, jnp.zeros(3), jnp.array(True))
-        _, (xs, ms, ubs, oks) = jax.lax.scan(sample, init, (exc, noise))
-        return xs, ms, ubs, oks
-
-    return jax.vmap(one)(excitation, keys)
+@functools.lru_cache(maxsize=8)
+def flight_loop(plant_kind: str, ts: float, n_sub: int | None = None) -> Loop:
+    """The flight-test loop (cached per structure): sensor → PID (+ excitation) → actuators
+    → the vehicle (eqs 1–15, the arm held still), or sensor → PID → the linear plant."""
+    if plant_kind == "linear":
+        return Loop([sensor_block(), pid_block()], FLIGHT_EXOGENOUS["linear"], ts=ts,
+                    n_sub=n_sub, plant=LINEAR_PLANT)
+    return Loop([sensor_block(), pid_block(), actuator_block()],
+                FLIGHT_EXOGENOUS["nonlinear"], ts=ts, n_sub=n_sub, joint_mode="prescribed")
 
 
 def fly(
@@ -562,10 +576,9 @@ def fly(
     channels = labels(channels, lambda k: "all", "channels")
     metas = labels(metas, lambda k: {}, "metas")
     Ts = float(params.sensor.sample_time)
-    n_sub = round(Ts / PLANT_DT)
-    if n_sub < 1 or not np.isclose(n_sub * PLANT_DT, Ts, rtol=1e-9):
-        raise ValueError(f"params.sensor.sample_time ({Ts} s) must be a whole multiple of the "
-                         f"plant step PLANT_DT = {PLANT_DT} s")
+    n_sub = FLIGHT_N_SUB
+    if not 0 < Ts <= 0.1:
+        raise ValueError(f"params.sensor.sample_time = {Ts} s: allowed (0, 0.1] s")
     tr = trim if trim is not None else hover_trim(params)
     if linear_model is not None:
         lin = linear_model
@@ -586,12 +599,27 @@ def fly(
     for k, e in enumerate(exc):
         batch[k, :e.shape[0]] = e
     base = jax.random.PRNGKey(int(seed))
-    keys = jnp.stack([jax.random.fold_in(base, k) for k in range(b)])
-    xs, ms, ubs, oks = _fly_batch(params, jnp.asarray(tr.x), jnp.asarray(tr.ub),
-                                  jnp.asarray(gains.K), jnp.asarray(sigma), jnp.asarray(lin_A),
-                                  jnp.asarray(lin_B), jnp.asarray(batch), keys, n_sub,
-                                  plant_kind)
-    xs, ms, ubs, oks = (np.asarray(a) for a in (xs, ms, ubs, oks))
+    noise18 = np.zeros((b, n, 18))
+    for k in range(b):
+        noise18[k, :, :12] = np.asarray(jax.random.normal(jax.random.fold_in(base, k), (n, 12))
+                                        ) * sigma
+    exo = {"noise": noise18, "excitation": batch}
+    bparams = {"pid": {"K": np.broadcast_to(np.asarray(gains.K, float), (b, 4, 15)),
+                       "u_trim": np.broadcast_to(np.asarray(tr.ub, float), (b, 4))}}
+    if plant_kind == "linear":
+        bparams["plant"] = {"A": np.broadcast_to(lin_A, (b, 9, 9)),
+                            "B": np.broadcast_to(lin_B, (b, 9, 4)),
+                            "u_trim": bparams["pid"]["u_trim"]}
+    else:
+        exo |= {"tau_cmd": np.zeros((b, n, 3)), "wind": np.zeros((b, n, 3)),
+                "payload": np.zeros((b, n))}
+    loop = flight_loop(plant_kind, Ts, n_sub)
+    res = loop.run(params, bparams, np.broadcast_to(np.asarray(tr.x, float), (b, 18)), exo,
+                   batched=True, check=False)
+    xs, ms, ubs, oks = res.x[:, :-1], res.signals["y"][..., :12], res.signals["u_b"], res.ok
+    clipped = (np.zeros((b, n), bool) if plant_kind == "linear" else
+               np.any(res.signals["sat_omega"] > 0, axis=-1)
+               | np.any(res.signals["sat_delta"] > 0, axis=-1))
     out = []
     y_trim = np.asarray(tr.x)[_XB]
     for k, e in enumerate(exc):
@@ -609,6 +637,7 @@ def fly(
         meta = {"plant": plant_kind, "noise": bool(noise),
                 "noise_sigma": dict(zip(MEASURED_NAMES, sigma.tolist(), strict=True)),
                 "plant_dt_s": Ts / n_sub, "pid": gains.as_dict(), "flight_index": k,
+                "samples_clipped": int(np.sum(clipped[k, :nk])),
                 **metas[k]}
         out.append(FlightRecord(
             name=str(names[k]), kind=str(kinds[k]), channel=str(channels[k]),

@@ -16,6 +16,10 @@ plant state ``"x"``; every name produced once) and then, per controller sample `
    held actuator signals ``omega`` (4, rad/s), ``delta`` (2, rad), ``tau`` (3, N m) and the
    exogenous ``wind`` (3, m/s, earth frame) and ``payload`` (kg).
 
+The plant is the vehicle + arm by default; a loop may fly another (:class:`Plant`: its own
+input signals and right-hand side, e.g. the known linear model of the identification flight
+tests, :mod:`tandemarm.ident.flight`, which fly through this engine with their own PID block).
+
 Exogenous signals are arrays with one row per sample (references, wind, payload, the
 pre-drawn sensor noise), so a scenario is data: one compilation serves every scenario of the
 same length, batch size and loop structure, and :func:`Loop.run` ``vmap`` s over runs.
@@ -100,6 +104,7 @@ __all__ = [
     "Block",
     "Loop",
     "LoopResult",
+    "Plant",
     "WiringError",
     "actuator_block",
     "arm_block",
@@ -153,6 +158,20 @@ class Block:
     init: Callable[[Params, Any], Any]
     step: Callable[[Params, Any, Any, Mapping[str, Array]], tuple[Any, dict[str, Array]]]
     reads: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A plant other than the vehicle, for :class:`Loop` (e.g. the known linear model the
+    identification flight tests fly in, :mod:`tandemarm.ident.flight`).
+
+    ``rhs(params, pp, x, held) -> ẋ`` (18,) is pure JAX: ``x`` the 18-state vector, ``held``
+    the tuple of the signals named in ``inputs`` (held over the sample), ``pp`` the plant's
+    own parameters, ``bparams["plant"]`` of :meth:`Loop.run` (``None`` if absent).
+    """
+
+    inputs: tuple[str, ...]
+    rhs: Callable[[Params, Any, Array, tuple], Array]
 
 
 @dataclass(frozen=True)
@@ -211,11 +230,16 @@ class Loop:
     optional : mapping name → per-sample shape, optional
         Exogenous signals that :meth:`run` fills with zeros of that shape where the caller
         gives none (e.g. the gripper target for a loop whose controller ignores it).
+    plant : Plant, optional
+        Another plant than the vehicle (default: the vehicle + arm of
+        :func:`~tandemarm.model.plant.plant_actuated`, inputs :data:`PLANT_INPUTS`); its
+        parameters are ``bparams["plant"]``, so no block may be named ``"plant"``.
     """
 
     def __init__(self, blocks: Sequence[Block], exogenous: Sequence[str], *, ts: float,
                  n_sub: int | None = None, joint_mode: str = "torque",
-                 optional: Mapping[str, tuple[int, ...]] | None = None):
+                 optional: Mapping[str, tuple[int, ...]] | None = None,
+                 plant: Plant | None = None):
         if not (isinstance(ts, int | float) and 0 < ts <= 0.1):
             raise WiringError(f"ts = {ts!r} s: allowed (0, 0.1]")
         if n_sub is None:
@@ -253,15 +277,24 @@ class Loop:
                     raise WiringError(f"block {b.name!r}: signal {s!r} is already produced by "
                                       f"{have[s]!r}")
                 have[s] = b.name
-        missing = [s for s in PLANT_INPUTS if s not in have]
+        self.plant = plant
+        if plant is not None and "plant" in names:
+            raise WiringError("a loop with its own plant has parameters bparams['plant']: no "
+                              "block may be named 'plant'")
+        needed = PLANT_INPUTS if plant is None else tuple(plant.inputs)
+        missing = [s for s in needed if s not in have]
         if missing:
             raise WiringError(f"the plant needs signal(s) {missing}; available: {sorted(have)}")
         self.signals = tuple(have)
-        self.plant_inputs = PLANT_INPUTS + tuple(s for s in OPTIONAL_PLANT_INPUTS if s in have)
+        self.plant_inputs = (needed if plant is not None else
+                             PLANT_INPUTS + tuple(s for s in OPTIONAL_PLANT_INPUTS if s in have))
         self._run = jax.jit(self._run_batch, static_argnames=("batched",))
 
     # ------------------------------------------------------------------ the scan
-    def _plant_rhs(self, params: Params, solver: str):
+    def _plant_rhs(self, params: Params, bparams: Mapping[str, Any], solver: str):
+        if self.plant is not None:
+            rhs, pp = self.plant.rhs, bparams.get("plant")
+            return lambda x, held: rhs(params, pp, x, held)
         joint_mode = self.joint_mode
         h = self.ts / self.n_sub
 
@@ -285,7 +318,7 @@ class Loop:
 
     def _run_one(self, params: Params, bparams: Mapping[str, Any], x0: Array,
                  exo: Mapping[str, Array], solver: str):
-        f = self._plant_rhs(params, solver)
+        f = self._plant_rhs(params, bparams, solver)
         h = self.ts / self.n_sub
         bps = {b.name: self._block_params(b, bparams) for b in self.blocks}
         states0 = {b.name: b.init(params, bps[b.name]) for b in self.blocks}
@@ -302,10 +335,11 @@ class Loop:
                 new_states[b.name] = st
                 sig.update(out)
             held = [jnp.asarray(sig[k], dtype=float) for k in self.plant_inputs]
-            if self.joint_mode == "torque":
+            if self.plant is None and self.joint_mode == "torque":
                 sig["sat_speed"] = servo_torque(params, held[2], x[15:18], h)[2].astype(float)
-            # the payload is held over the sample: merge it into the link inertias once
-            held[4] = link_inertias(params.arm, held[4])
+            if self.plant is None:
+                # the payload is held over the sample: merge it into the link inertias once
+                held[4] = link_inertias(params.arm, held[4])
             xn = x
             for _ in range(self.n_sub):
                 xn = rk4_step(f, xn, tuple(held), h)
