@@ -157,6 +157,30 @@ def test_parquet_value_changed(trees):
     assert f.differences[0].note == "columns only in old"
 
 
+def test_npz_records_compared_by_array(trees):
+    """Flight records (.npz): arrays by name, floats to the tolerance, NaN equal to NaN."""
+    old, new = trees
+    t = np.linspace(0.0, 1.0, 7)
+    y = np.outer(t, [1.0, -2.0, np.nan])
+    for root in (old, new):
+        np.savez(root / "rec.npz", t=t, y=y, n=np.arange(3))
+    np.savez(new / "rec.npz", t=t * (1 + 1e-13), y=y, n=np.arange(3))
+    res = compare_trees(old, new)
+    assert res.ok, res.render()
+    assert next(f for f in res.files if f.path == "rec.npz").kind == "npz"
+    y2 = y.copy()
+    y2[3, 1] *= 1 + 1e-6
+    np.savez(new / "rec.npz", t=t, y=y2, n=np.arange(3))
+    (f,) = compare_trees(old, new).differing
+    (d,) = f.differences
+    assert d.where == "array y[3, 1]" and d.rel == pytest.approx(1e-6, rel=1e-3)
+    assert d.note == "1 of 21 entries differ"
+    np.savez(new / "rec.npz", t=t[:-1], y=y, m=np.arange(3))
+    notes = {d.where: d.note for d in compare_trees(old, new).differing[0].differences}
+    assert notes["array n"] == "array only in old" and notes["array m"] == "array only in new"
+    assert notes["array t"].startswith("shapes or types differ")
+
+
 def test_png_pixel_changed(trees):
     old, new = trees
     path = new / "scenarios" / "figures" / "fig16.png"

@@ -28,6 +28,9 @@ Parquet (``.parquet``)
     the same columns (names, order, types, field metadata) and rows; numeric columns with the
     tolerance (null and NaN alike, NaN equals NaN), the others exactly; the schema metadata
     (``tandemarm``'s JSON) as JSON above.
+NumPy (``.npz``, ``.npy``: the flight records of ``identify``)
+    the same arrays by name, each of the same shape and type; floating and complex arrays
+    with the tolerance (NaN equals NaN), the others exactly.
 PNG (``.png``)
     decoded pixels (not bytes: the embedded metadata may differ): the same shape, every
     pixel equal; a difference reports the share of differing pixels and the largest
@@ -115,7 +118,7 @@ NUMBER_RE = re.compile(r"[-+]?(?:[0-9]+\.[0-9]*|\.[0-9]+|[0-9]+)(?:[eE][-+]?[0-9
 MAX_KEPT = 50
 
 _KINDS = {".json": "json", ".md": "text", ".txt": "text", ".parquet": "parquet",
-          ".png": "png"}
+          ".png": "png", ".npz": "npz", ".npy": "npy"}
 _NONFINITE = {"nan": math.nan, "NaN": math.nan, "inf": math.inf, "-inf": -math.inf,
               "Infinity": math.inf, "-Infinity": -math.inf}
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -468,6 +471,20 @@ def _row_label(table: Any, i: int) -> str:
     return ", ".join(parts)
 
 
+def _float_mismatch(a: np.ndarray, b: np.ndarray, rtol: float, atol: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Where two float arrays of one shape disagree (``|a − b| > atol + rtol |b|``, NaN
+    equal to NaN) and the relative difference there (∞ where one side is not finite)."""
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        d = np.abs(a - b)
+        close = (a == b) | (np.isnan(a) & np.isnan(b)) | (d <= atol + rtol * np.abs(b))
+        bad = ~close
+        rel = np.zeros(a.shape)
+        rel[bad] = d[bad] / np.maximum(np.abs(a[bad]), np.abs(b[bad]))
+    rel[bad & ~(np.isfinite(a) & np.isfinite(b))] = np.inf
+    return bad, rel
+
+
 def _cmp_column(name: str, ca: Any, cb: Any, ta: Any, res: FileResult, rtol: float,
                 atol: float) -> None:
     import pyarrow as pa  # lazy (heavy): only for Parquet files, like pyarrow.parquet
@@ -488,13 +505,7 @@ def _cmp_column(name: str, ca: Any, cb: Any, ta: Any, res: FileResult, rtol: flo
         # nulls become NaN: a null and a NaN are alike
         a = np.asarray(ca.to_numpy(zero_copy_only=False), dtype=float)
         b = np.asarray(cb.to_numpy(zero_copy_only=False), dtype=float)
-        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-            d = np.abs(a - b)
-            close = (a == b) | (np.isnan(a) & np.isnan(b)) | (d <= atol + rtol * np.abs(b))
-            bad = ~close
-            rel = np.zeros(n)
-            rel[bad] = d[bad] / np.maximum(np.abs(a[bad]), np.abs(b[bad]))
-        rel[bad & ~(np.isfinite(a) & np.isfinite(b))] = np.inf
+        bad, rel = _float_mismatch(a, b, rtol, atol)
     else:
         la, lb = ca.to_pylist(), cb.to_pylist()
         bad = np.fromiter((x != y for x, y in zip(la, lb, strict=True)), bool, n)
@@ -554,6 +565,48 @@ def _compare_parquet(pa_: Path, pb: Path, res: FileResult, rtol: float, atol: fl
             res.add(label, ma[key], mb[key], note="bytes differ")
             continue
         _cmp_json(ja, jb, label, res, rtol, atol, ignore_keys)
+
+
+# ---------------------------------------------------------------------------- NumPy
+
+
+def _compare_npz(pa_: Path, pb: Path, res: FileResult, rtol: float, atol: float) -> None:
+    with np.load(pa_, allow_pickle=False) as za, np.load(pb, allow_pickle=False) as zb:
+        na, nb = list(za.files), list(zb.files)
+        for k in na:
+            if k not in nb:
+                res.add(f"array {k}", "<present>", "<missing>", note="array only in old")
+        for k in nb:
+            if k not in na:
+                res.add(f"array {k}", "<missing>", "<present>", note="array only in new")
+        for k in (k for k in na if k in nb):
+            _cmp_array(k, za[k], zb[k], res, rtol, atol)
+
+
+def _compare_npy(pa_: Path, pb: Path, res: FileResult, rtol: float, atol: float) -> None:
+    _cmp_array("array", np.load(pa_, allow_pickle=False), np.load(pb, allow_pickle=False), res,
+               rtol, atol)
+
+
+def _cmp_array(name: str, a: np.ndarray, b: np.ndarray, res: FileResult, rtol: float,
+               atol: float) -> None:
+    label = f"array {name}"
+    if a.shape != b.shape or a.dtype != b.dtype:
+        res.add(label, f"{a.shape} {a.dtype}", f"{b.shape} {b.dtype}",
+                note="shapes or types differ; values not compared")
+        return
+    if a.dtype.kind in "fc":
+        if a.dtype.kind == "c":  # real and imaginary parts side by side
+            a, b = np.stack([a.real, a.imag], -1), np.stack([b.real, b.imag], -1)
+        bad, rel = _float_mismatch(a.astype(float), b.astype(float), rtol, atol)
+    else:
+        bad = a != b
+        rel = np.where(bad, np.inf, 0.0)
+    k = int(np.count_nonzero(bad))
+    if k:
+        i = np.unravel_index(int(np.argmax(bad)), bad.shape)
+        res.add(f"{label}[{', '.join(map(str, i))}]", a[i].item(), b[i].item(),
+                float(np.max(rel)), note=f"{k} of {bad.size} entries differ", count=k)
 
 
 # ---------------------------------------------------------------------------- PNG
@@ -677,6 +730,10 @@ def compare_trees(old: Path, new: Path, *, rtol: float = 1e-9, atol: float = 1e-
                 _compare_parquet(a, b, res, rtol, atol, keys)
             elif kind == "png":
                 _compare_png(a, b, res)
+            elif kind == "npz":
+                _compare_npz(a, b, res, rtol, atol)
+            elif kind == "npy":
+                _compare_npy(a, b, res, rtol, atol)
             else:
                 _compare_bytes(a, b, res)
         except (OSError, ValueError) as err:  # unreadable as its kind: compare the bytes
@@ -711,7 +768,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (NotADirectoryError, ValueError) as err:
         print(f"tandemarm.compare: error: {err}", file=sys.stderr)
         return 2
-    print(res.render(max_diffs=args.max_diffs))
+    try:
+        print(res.render(max_diffs=args.max_diffs))
+    except BrokenPipeError:  # `... | head`: the reader has what it wanted
+        sys.stderr.close()
     return 0 if res.ok else 1
 
 
