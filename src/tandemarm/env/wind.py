@@ -148,24 +148,23 @@ def _severity(value: object) -> str:
     return s  # type: ignore[return-value]
 
 
-def _count(name: str, value: object) -> int:
+def _integer(name: str, value: object, low: int, allowed: str) -> int:
+    """``value`` as an int >= ``low``; ``ValueError`` naming ``name`` and ``allowed``."""
     try:
         n = operator.index(value)  # type: ignore[arg-type]
     except TypeError:
-        raise ValueError(f"{name} must be an integer >= 1; got {value!r}") from None
-    if n < 1:
-        raise ValueError(f"{name} must be an integer >= 1; got {n!r}")
+        raise ValueError(f"{name} must be {allowed}; got {value!r}") from None
+    if n < low:
+        raise ValueError(f"{name} must be {allowed}; got {n!r}")
     return n
 
 
+def _count(name: str, value: object) -> int:
+    return _integer(name, value, 1, "an integer >= 1")
+
+
 def _seed(value: object) -> int:
-    try:
-        s = operator.index(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise ValueError(f"seed must be a non-negative integer; got {value!r}") from None
-    if s < 0:
-        raise ValueError(f"seed must be a non-negative integer; got {s!r}")
-    return s
+    return _integer("seed", value, 0, "a non-negative integer")
 
 
 # --------------------------------------------------------------------------- spectra

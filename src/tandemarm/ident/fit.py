@@ -56,7 +56,7 @@ import control
 import numpy as np
 import scipy.optimize
 
-from tandemarm.ident.frf import FrequencyResponse, model_frf
+from tandemarm.ident.frf import FrequencyResponse, channel_names, model_frf
 
 __all__ = [
     "W_G",
@@ -227,19 +227,12 @@ class ModelStructure:
         arr(self.B_free, (n, m), "B_free", bool, False)
         arr(self.delays, (m,), "delays")
         arr(self.delay_free, (m,), "delay_free", bool, False)
-
-        def names(x, k, prefix, what):
-            if x is None:
-                return tuple(f"{prefix}{i}" for i in range(k))
-            x = tuple(str(s) for s in x)
-            if len(x) != k:
-                raise ValueError(f"{what} has {len(x)} names for {k} channels")
-            return x
-
-        object.__setattr__(self, "state_names", names(self.state_names, n, "x", "state_names"))
-        object.__setattr__(self, "input_names", names(self.input_names, m, "u", "input_names"))
+        object.__setattr__(self, "state_names",
+                           channel_names(self.state_names, n, "x", "state_names"))
+        object.__setattr__(self, "input_names",
+                           channel_names(self.input_names, m, "u", "input_names"))
         object.__setattr__(self, "output_names",
-                           names(self.output_names, p, "y", "output_names"))
+                           channel_names(self.output_names, p, "y", "output_names"))
         ia = np.argwhere(self.A_free)
         ib = np.argwhere(self.B_free)
         it = np.flatnonzero(self.delay_free)

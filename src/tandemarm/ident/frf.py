@@ -84,6 +84,7 @@ import scipy.signal
 __all__ = [
     "FrequencyResponse",
     "Spectra",
+    "channel_names",
     "cross_spectra",
     "default_windows",
     "estimate_frf",
@@ -144,7 +145,10 @@ def _check_omega(omega, dt: float) -> np.ndarray:
     return omega
 
 
-def _names(names, n: int, prefix: str, what: str) -> tuple[str, ...]:
+def channel_names(names: Sequence[str] | None, n: int, prefix: str, what: str
+                  ) -> tuple[str, ...]:
+    """``n`` channel names: ``names`` as strings, or ``prefix0 … prefix{n−1}`` when None;
+    ``ValueError`` naming ``what`` when the count is not ``n``."""
     if names is None:
         return tuple(f"{prefix}{k}" for k in range(n))
     names = tuple(str(s) for s in names)
@@ -508,8 +512,8 @@ def estimate_frf(
         omega = np.geomspace(lo, hi, 100)
     omega = _check_omega(omega, dt)
     n_in, n_out = us[0].shape[1], ys[0].shape[1]
-    in_names = _names(input_names, n_in, "u", "input_names")
-    out_names = _names(output_names, n_out, "y", "output_names")
+    in_names = channel_names(input_names, n_in, "u", "input_names")
+    out_names = channel_names(output_names, n_out, "y", "output_names")
 
     per = []
     for k, w in enumerate(windows):
