@@ -87,7 +87,7 @@ def main() -> None:
     import jax.numpy as jnp
     import numpy as np
 
-    from tandemarm.sim.closed_loop import composite_block_params, composite_loop
+    from tandemarm.sim.composite_loop import composite_block_params, composite_loop
     from tandemarm.sim.scenarios import build_scenario
 
     loop = composite_loop(design.ts)

@@ -18,12 +18,12 @@ from tandemarm.sim.closed_loop import (
     Loop,
     Plant,
     WiringError,
-    composite_block_params,
-    composite_loop,
     joint_torque_limits,
+    mix_and_clip,
     sensor_noise,
     sensor_sigma,
 )
+from tandemarm.sim.composite_loop import composite_block_params, composite_loop
 
 
 @pytest.fixture(scope="module")
@@ -281,20 +281,20 @@ def test_mixer_deficit_inverts_the_mixer(params):
     linear mixer, mapping an actuator difference back gives the u_b difference exactly, and
     nothing where nothing was clipped."""
     from tandemarm.model.plant import mixer
-    from tandemarm.sim.closed_loop import _mix_and_clip, _mixer_deficit
+    from tandemarm.sim.composite_loop import mixer_deficit
 
     rng = np.random.default_rng(0)
     for _ in range(20):
         u1, u2 = rng.uniform(-1.5, 1.5, (2, 4))
         (o1, d1), (o2, d2) = mixer(params, jnp.asarray(u1)), mixer(params, jnp.asarray(u2))
-        np.testing.assert_allclose(_mixer_deficit(params, o1 - o2, d1 - d2), u1 - u2,
+        np.testing.assert_allclose(mixer_deficit(params, o1 - o2, d1 - d2), u1 - u2,
                                    atol=1e-12)
-    om, de, om_c, de_c = _mix_and_clip(params, jnp.array([0.95, 0.1, 0.02, -0.01]))
-    np.testing.assert_array_equal(_mixer_deficit(params, om_c - om, de_c - de), 0.0)
+    om, de, om_c, de_c = mix_and_clip(params, jnp.array([0.95, 0.1, 0.02, -0.01]))
+    np.testing.assert_array_equal(mixer_deficit(params, om_c - om, de_c - de), 0.0)
     # beyond the vanes' travel the deficit is the u_rol the stops take off, nothing else
     u = jnp.array([0.95, 5.0, 0.0, 0.0])
-    om, de, om_c, de_c = _mix_and_clip(params, u)
-    du = np.asarray(_mixer_deficit(params, om_c - om, de_c - de))
+    om, de, om_c, de_c = mix_and_clip(params, u)
+    du = np.asarray(mixer_deficit(params, om_c - om, de_c - de))
     np.testing.assert_allclose(du, [0.0, params.mixer.delta_max / params.mixer.delta_rol - 5.0,
                                     0.0, 0.0], atol=1e-12)
 

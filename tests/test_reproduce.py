@@ -15,7 +15,7 @@ import pytest
 
 from tandemarm import load_params
 from tandemarm.control.composite import design_composite, placeholder_design
-from tandemarm.sim.closed_loop import composite_block_params
+from tandemarm.sim.composite_loop import composite_block_params
 
 
 @pytest.fixture(scope="module")

@@ -60,7 +60,7 @@ def test_single_run_is_one_function_batch_is_not_and_they_agree(params):
     import jax.numpy as jnp
 
     from tandemarm.control.composite import design_composite
-    from tandemarm.sim.closed_loop import composite_block_params, composite_loop
+    from tandemarm.sim.composite_loop import composite_block_params, composite_loop
     from tandemarm.sim.scenarios import build_scenario
 
     design = design_composite(params, "ours")

@@ -82,7 +82,7 @@ DEFAULT_IGNORE: tuple[str, ...] = (
 #: ``lost_control_at_s``, ``recovery_s``, ``ts_s``, ``duration_s``, ``tau_d_s``).
 DEFAULT_IGNORED_KEYS: frozenset[str] = frozenset({
     # controller_published.json, controller_ours.json: HinfResult.time_s, perf_counter()
-    # around the structured H-inf synthesis' starts (control/hinf.py, written by
+    # around the structured H-inf synthesis' starts (control/hinf/, written by
     # cli._cmd_design). (manifest.json's lost_control[].time_s is simulated time, but that
     # file is ignored as a whole.)
     "time_s",

@@ -37,7 +37,7 @@ __all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "cache_dir", "configure",
 SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 
 #: The bound tandemarm sets [bytes per loop iteration, by XLA's cost analysis]. Bisected on
-#: the composite closed loop (``sim.closed_loop.composite_loop``, 10 ms step): one run
+#: the composite closed loop (``sim.composite_loop.composite_loop``, 10 ms step): one run
 #: touches under 250 kB per sample, a batch of 2 between 350 and 450 kB. The bound sits
 #: between them: a batch runs faster as kernels on both cores (docs/simulation.md, "Speed").
 SMALL_LOOP_BYTES = 300_000

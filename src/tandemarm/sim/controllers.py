@@ -33,7 +33,7 @@ from typing import Any
 
 from tandemarm.control.composite import design_composite, retune_for_l1
 from tandemarm.control.wbc import design_wbc
-from tandemarm.sim.closed_loop import composite_block_params, composite_loop
+from tandemarm.sim.composite_loop import composite_block_params, composite_loop
 from tandemarm.sim.wbc_loop import wbc_block_params, wbc_loop
 
 __all__ = ["CONTROLLERS", "Controller", "controller", "designs_for", "names", "register"]

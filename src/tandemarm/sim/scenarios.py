@@ -1,7 +1,7 @@
 """The simulation study of the paper's section 4: scenarios 1, 2, 3.1–3.3, their metrics.
 
 A scenario is data (:class:`Scenario`: one or more :class:`RunSpec` of exogenous signals)
-run through the composite closed loop (:func:`tandemarm.sim.closed_loop.composite_loop`)
+run through the composite closed loop (:func:`tandemarm.sim.composite_loop.composite_loop`)
 with the basic controller (BC: H∞ inner loop + PD) and/or the adaptive one (AC: + L1 loop).
 All runs of a call are batched (``vmap``) and padded to a common length, so one compilation
 serves every scenario (``tandemarm reproduce``).
@@ -65,7 +65,8 @@ from tandemarm.control.wbc import placeholder_wbc
 from tandemarm.model.multibody import end_effector, gripper_jacobian
 from tandemarm.params import Params, load_params
 from tandemarm.sim import metrics as met
-from tandemarm.sim.closed_loop import SAT_AWARE, imu_noise, sensor_noise
+from tandemarm.sim.closed_loop import imu_noise, sensor_noise
+from tandemarm.sim.composite_loop import SAT_AWARE
 from tandemarm.sim.controllers import controller, designs_for
 from tandemarm.sim.controllers import names as registered
 
@@ -517,7 +518,7 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
         Plant RK4 steps per controller sample (default: the loop's).
     sat_aware : bool, optional
         Whether the AC's L1 predictor takes the actuators' clipping as a known input
-        (default :data:`~tandemarm.sim.closed_loop.SAT_AWARE`); False is eqs 29–56 as
+        (default :data:`~tandemarm.sim.composite_loop.SAT_AWARE`); False is eqs 29–56 as
         printed.
     x0 : array (18,), optional
         Initial state of every run (default each design's hover trim): a vehicle whose
