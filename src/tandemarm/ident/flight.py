@@ -16,20 +16,17 @@ simulator instead of the vehicle:
   flights fly through the closed-loop engine of the scenarios, `tandemarm.sim.closed_loop.Loop`
   (`flight_loop`: its ``sensor`` block, the `pid_block` below, its ``actuators`` block with the
   rotor and vane limits), all flights of a call as one batch of one ``jax.lax.scan`` (one
-  compilation per plant kind, batch size and record length). The plant takes
-  :data:`FLIGHT_N_SUB` RK4 steps per sample (5 ms), where the scenarios take
-  `tandemarm.sim.closed_loop.N_SUB` (10 ms): the identification results of
-  docs/identification.md were computed at 5 ms, and 10 ms moves the identified model by up to
-  6e-5 relative (stage-2 parameters; J_total by 1.6e-5), so the step changes together with a
-  regeneration of those results.
+  compilation per plant kind, batch size and record length). The plant takes the scenarios'
+  step, `tandemarm.sim.closed_loop.N_SUB` RK4 steps a sample (one: 10 ms).
 * **Excitation**: the injected signal enters at the actuator input,
   ``u_b = u_trim + u_pid + u_exc`` (one channel at a time for a sweep, as in flight tests).
-* **Sensors** (values from ``params.sensor``, sources in ``paper.toml``; the scenarios' sensor
-  model, `tandemarm.sim.closed_loop.sensor_sigma` and ``sensor`` block): white Gaussian noise
+* **Sensors** (values from ``params.sensor``, sources in ``paper.toml``): the scenarios' sensor
+  model (`tandemarm.sim.closed_loop.sensor_sigma` and ``sensor`` block), white Gaussian noise
   per sample, drawn from ``jax.random`` keys made from an integer seed (deterministic per seed
-  and flight index; the scenarios draw theirs with NumPy, `~tandemarm.sim.closed_loop.
-  sensor_noise`: one generator for both would change every number of docs/identification.md,
-  left for that regeneration):
+  and flight index). The scenarios draw theirs with NumPy
+  (`tandemarm.sim.closed_loop.sensor_noise`); one generator for both would give the flights
+  another draw and change every noise-dependent number of docs/identification.md, several of
+  which (sections 4 and 5) no command regenerates yet: left for when one does.
 
   - gyros: ``σ = gyro_noise_density · sqrt(bandwidth)`` (MPU-9250: 0.01 °/s/√Hz · √41 Hz =
     0.064 °/s = 1.12e-3 rad/s);
@@ -111,7 +108,15 @@ from tandemarm.linearize import HoverModel, linearize_hover
 from tandemarm.model.plant import STATE_NAMES as PLANT_STATE_NAMES
 from tandemarm.model.rotations import euler_to_rotation
 from tandemarm.params import Params
-from tandemarm.sim.closed_loop import Block, Loop, Plant, actuator_block, sensor_block, sensor_sigma
+from tandemarm.sim.closed_loop import (
+    N_SUB,
+    Block,
+    Loop,
+    Plant,
+    actuator_block,
+    sensor_block,
+    sensor_sigma,
+)
 from tandemarm.sim.envelope import HOVER_DEPARTURE
 from tandemarm.sim.integrate import SimulationDiverged
 from tandemarm.trim import Trim, hover_trim
@@ -119,7 +124,6 @@ from tandemarm.trim import Trim, hover_trim
 __all__ = [
     "DEFAULT_POLES",
     "FLIGHT_EXOGENOUS",
-    "FLIGHT_N_SUB",
     "INPUT_NAMES",
     "LINEAR_PLANT",
     "MAX_DISTANCE",
@@ -148,8 +152,6 @@ OUTPUT_NAMES: tuple[str, ...] = published.STATE_NAMES
 #: What the flight computer measures each sample: position, attitude, body velocity, rates.
 MEASURED_NAMES: tuple[str, ...] = ("x", "y", "z", "phi", "theta", "psi", "u", "v", "w",
                                    "p", "q", "r")
-#: Plant RK4 steps per flight-computer sample (module docstring: 5 ms at T_s = 10 ms).
-FLIGHT_N_SUB = 2
 #: Plant kinds `fly` accepts.
 PLANTS: tuple[str, ...] = ("nonlinear", "linear")
 #: Default closed-loop poles of `design_pid` (rad/s, continuous time), per axis.
@@ -576,7 +578,7 @@ def fly(
     channels = labels(channels, lambda k: "all", "channels")
     metas = labels(metas, lambda k: {}, "metas")
     Ts = float(params.sensor.sample_time)
-    n_sub = FLIGHT_N_SUB
+    n_sub = N_SUB
     if not 0 < Ts <= 0.1:
         raise ValueError(f"params.sensor.sample_time = {Ts} s: allowed (0, 0.1] s")
     tr = trim if trim is not None else hover_trim(params)
