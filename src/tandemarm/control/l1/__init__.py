@@ -4,8 +4,9 @@ JAX implementation.
 Design and analysis (`inner_loop`, `design`, `l1_conditions`, `performance_bounds`,
 `stability_limit`) are NumPy/SciPy/python-control, off the loop. The sampled controller
 (`discretize` → `L1Params`, `init`, `step`) is pure JAX, usable inside ``jax.lax.scan`` and
-``jax.vmap``, following the block convention of DESIGN.md: ``init(params) -> state``,
-``step(params, state, measurement, reference) -> (state, command)``.
+``jax.vmap``, as a pair ``init(params) -> state``, ``step(params, state, measurement,
+reference) -> (state, command)``, which the closed loop's ``l1`` block wraps
+(`tandemarm.sim.composite_loop.l1_block`; docs/architecture.md, "The loop").
 
 Modules
 -------
