@@ -15,11 +15,9 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
-# every test, on two processes, each test file on one of them (a file's module fixtures, such
-# as a controller design, are computed once)
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/pytest -q -n 2 --dist loadfile
+	$(BIN)/pytest -q
 
 # the edit loop: every test but the end-to-end runs and the long compilations (`make test`,
 # which CI runs, has them all)
