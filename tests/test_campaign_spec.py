@@ -69,6 +69,7 @@ def campaign():
      r"the value at -1.5 \(relative\) makes an invalid vehicle: 'vehicle.mass' = -2.3 kg"),
     ({"uncertain|vehicle.inertia|sigma": 0.0}, "sigma = 0: must be > 0"),
     ({"uncertain|vehicle.inertia|low": 0.01}, "must hold 0"),
+    ({"uncertain|vehicle.inertia|sigma": 1e3}, r"holds 8e-05 of the normal's mass"),
     ({"uncertain|vehicle.inertia|relative": False}, "array parameter .* relative = true"),
     ({"uncertain|vehicle.mass|relative": "yes"}, "relative = 'yes': must be true or false"),
     ({"uncertain|payload|values": [0.0, 2.0]}, r"2 kg is out of range: allowed \[0, 1\] kg"),

@@ -224,14 +224,15 @@ def _field(p: Params, name: str) -> tuple[Any, Any]:
 def _override(p: Params, u: Uncertain, x: float) -> dict[str, Any]:
     """The dotted override of ``Params.replace`` for draw ``x`` of ``u``."""
     value, spec = _field(p, u.name)
-    v = np.asarray(value, dtype=float)
-    deg = bool(spec.metadata.get("deg"))
-    new = v * (1.0 + x) if u.relative else (v + math.radians(x) if deg else v + x)
-    if u.dist == "choice" and not u.relative:
-        new = np.full_like(v, math.radians(x) if deg else float(x))
-    key = u.name + ("_deg" if deg else "")
-    out = np.rad2deg(new) if deg else new
-    return {key: out.tolist() if out.ndim else float(out)}
+    deg = bool(spec.metadata.get("deg"))  # then given, drawn and overridden in degrees
+    v = np.rad2deg(np.asarray(value, dtype=float)) if deg else np.asarray(value, dtype=float)
+    if u.relative:
+        new = v * (1.0 + x)
+    elif u.dist == "choice":
+        new = np.full_like(v, float(x))
+    else:
+        new = v + x
+    return {u.name + ("_deg" if deg else ""): new.tolist() if new.ndim else float(new)}
 
 
 def _number(where: str, value: Any) -> float:
@@ -276,6 +277,12 @@ def _uncertain(name: str, table: Any, nominal: Params) -> Uncertain:
             if not lo <= 0.0 <= hi:
                 raise SpecError(f"{where}: the normal is centred on the nominal value, so "
                                 f"[low, high] = [{lo:g}, {hi:g}] must hold 0")
+            # the draw is by rejection: refuse bounds that would reject almost every draw
+            kept = 0.5 * (math.erf(hi / (sg * math.sqrt(2))) - math.erf(lo / (sg * math.sqrt(2))))
+            if kept < 1e-3:
+                raise SpecError(f"{where}: [low, high] = [{lo:g}, {hi:g}] holds {kept:.2g} of "
+                                f"the normal's mass (sigma = {sg:g}); allowed >= 0.001: narrow "
+                                "sigma or use dist = \"uniform\"")
             kw["sigma"] = sg
     u = Uncertain(**kw)
     _check_range(u, nominal)

@@ -602,7 +602,7 @@ def fly(
         batch[k, :e.shape[0]] = e
     base = jax.random.PRNGKey(int(seed))
     noise18 = np.zeros((b, n, 18))
-    for k in range(b):
+    for k in range(b if noise else 0):
         noise18[k, :, :12] = np.asarray(jax.random.normal(jax.random.fold_in(base, k), (n, 12))
                                         ) * sigma
     exo = {"noise": noise18, "excitation": batch}
