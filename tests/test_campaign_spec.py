@@ -72,7 +72,7 @@ def campaign():
     ({"uncertain|vehicle.inertia|sigma": 1e3}, r"holds 8e-05 of the normal's mass"),
     ({"uncertain|vehicle.inertia|relative": False}, "array parameter .* relative = true"),
     ({"uncertain|vehicle.mass|relative": "yes"}, "relative = 'yes': must be true or false"),
-    ({"uncertain|payload|values": [0.0, 2.0]}, r"2 kg is out of range: allowed \[0, 1\] kg"),
+    ({"uncertain|payload|values": [0.0, 2.0]}, r"2 kg is out of range: allowed \[0, 0.5\] kg"),
     ({"uncertain|payload|values": []}, "non-empty list"),
     ({"uncertain|gust|values": ["light", "hurricane"]}, r"\['hurricane'\] not allowed"),
     ({"campaign": None}, "the .campaign. table is missing"),

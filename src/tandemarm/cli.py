@@ -3,8 +3,9 @@
 This module parses arguments, calls the library and prints; the work is in
 :mod:`tandemarm.stages` (each stage to its files) and :mod:`tandemarm.reproduce` (the main
 job, every stage scheduled). Subcommands: ``trim``, ``linearize`` (hover Jacobians, eqs
-16–17), ``audit``, ``design``, ``design-wbc``, ``reproduce``, ``identify``, ``scenario`` and
-``targets``; exit statuses are :mod:`tandemarm.status`'s.
+16–17), ``audit``, ``design``, ``design-wbc``, ``reproduce``, ``identify``, ``scenario``,
+``targets`` and ``campaign`` (``run``, ``summarize``: :mod:`tandemarm.campaign`); exit
+statuses are :mod:`tandemarm.status`'s.
 """
 
 from __future__ import annotations
@@ -219,6 +220,30 @@ def _cmd_targets(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_campaign_run(args: argparse.Namespace) -> int:
+    from tandemarm.campaign.runner import run_campaign  # lazy: Dask, only for campaigns
+    from tandemarm.campaign.spec import load_campaign
+
+    campaign = load_campaign(args.spec)
+    require_flyable(campaign.nominal)  # an impossible nominal trim stops here
+    out = args.out or str(Path("out") / f"campaign-{Path(args.spec).stem}")
+    res = run_campaign(campaign, out, workers=args.workers, scheduler=args.scheduler,
+                       batch_size=args.batch, progress=lambda s: print(s, flush=True))
+    if res.complete:
+        print(f"summarize it: tandemarm campaign summarize {out}", flush=True)
+    return status.OK
+
+
+def _cmd_campaign_summarize(args: argparse.Namespace) -> int:
+    from tandemarm.campaign.summary import summarize  # lazy: matplotlib, SciPy's stats
+
+    res = summarize(args.dir, figures=not args.no_figures)
+    print(res.text, flush=True)
+    for f in res.figures:
+        print(f"wrote {f}", flush=True)
+    return status.OK
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise SystemExit(f"tandemarm reproduce: --jobs {args.jobs}: must be 1 or more")
@@ -244,6 +269,17 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be 1 or more, got {v}")
+    return v
+
+
+def _count(text: str) -> int:
+    """A non-negative integer (``--workers``)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a non-negative integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v}: must be 0 or more")
     return v
 
 
@@ -357,6 +393,27 @@ def _parser() -> argparse.ArgumentParser:
                    help="scenarios to fly, comma-separated (default all)")
     _flight_options(p, "out/targets")
     p.set_defaults(fn=_cmd_targets)
+    p = sub.add_parser("campaign", help="Monte Carlo campaigns: a mission flown over drawn "
+                                        "uncertainties, batched, on Dask, resumable")
+    csub = p.add_subparsers(dest="campaign_cmd", required=True)
+    q = csub.add_parser("run", help="fly every missing run of a campaign specification (TOML)")
+    q.add_argument("spec", help="campaign specification (TOML; examples/ has some)")
+    q.add_argument("--out", type=_out_dir, default=None,
+                   help="campaign directory (default out/campaign-<spec name>); an existing "
+                        "one of the same specification is resumed")
+    q.add_argument("--workers", type=_count, default=2,
+                   help="worker processes of the local Dask cluster (default 2; 0: fly in "
+                        "this process)")
+    q.add_argument("--scheduler", default=None,
+                   help="address of a running Dask scheduler (tcp://HOST:PORT) instead of a "
+                        "local cluster")
+    q.add_argument("--batch", type=_positive_int, default=16,
+                   help="runs per compiled batch (default 16)")
+    q.set_defaults(fn=_cmd_campaign_run)
+    q = csub.add_parser("summarize", help="tables and figures of a campaign directory")
+    q.add_argument("dir", help="campaign directory (what `campaign run` wrote)")
+    q.add_argument("--no-figures", action="store_true", help="tables only")
+    q.set_defaults(fn=_cmd_campaign_summarize)
     return ap
 
 

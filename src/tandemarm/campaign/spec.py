@@ -12,6 +12,8 @@ The specification is a TOML file::
     runs = 200                      # runs per controller
     seed = 0                        # master seed
     config = "my_vehicle.toml"      # optional: the nominal vehicle (default: the paper's)
+    noise = true                    # sensor noise (params.sensor), default on
+    gust = "light"                  # Dryden severity of scenario 3.3's wind (default light)
 
     [uncertain."vehicle.mass"]      # any parameter by its dotted name
     dist = "uniform"
@@ -49,8 +51,15 @@ Rules (each refused with the field named and what is allowed):
   angle) for ``uniform`` and ``normal``, the value itself for ``choice``;
 * the bounds must keep the vehicle valid: the parameter set at both ends of the range must
   pass :func:`tandemarm.params.validate` (a mass of −10 % is allowed, −150 % is not).
-  ``payload`` is in kg, in [0, :data:`MAX_PAYLOAD`]; ``gust`` takes the severities of
-  :data:`tandemarm.env.wind.SEVERITIES` (and ``"none"``).
+  ``payload`` is in kg, in [0, ``arm.payload_max``] of the nominal vehicle (Table 1:
+  0.5 kg); ``gust`` takes the severities of :data:`tandemarm.env.wind.SEVERITIES` (and
+  ``"none"``).
+
+What the specials mean in a run (:mod:`tandemarm.campaign.batch`): the payload is grasped at
+t = 1 s at the gripper (as scenario 3.2's 100 g, which it replaces there), the arm's
+controller told its mass at the grasp, the platform's not; the gust severity is the Dryden
+wind of the run at 2 m (scenario 3.3's, whose default ``campaign.gust`` it replaces), added
+to any mission.
 
 Reproducibility: run ``i`` is a function of the specification and ``i`` alone. Each
 uncertain quantity draws from its own NumPy PCG64 stream, seeded by (master seed, run index,
@@ -79,7 +88,6 @@ from tandemarm.sim.scenarios import SCENARIOS
 
 __all__ = [
     "DISTRIBUTIONS",
-    "MAX_PAYLOAD",
     "MAX_RUNS",
     "SPECIAL",
     "Campaign",
@@ -94,9 +102,6 @@ __all__ = [
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 #: Most runs per controller in one campaign (a guard against a typo of a few zeros).
 MAX_RUNS = 1_000_000
-#: Largest payload a campaign may put in the gripper [kg]: the arm's servos hold about
-#: 0.5 kg at full reach (docs/wbc.md); beyond it the arm cannot lift what it holds.
-MAX_PAYLOAD = 1.0
 #: Uncertain quantities that are not vehicle parameters: the payload [kg] and the gust
 #: severity.
 SPECIAL = ("payload", "gust")
@@ -104,7 +109,7 @@ SPECIAL = ("payload", "gust")
 GUST_VALUES = ("none", *SEVERITIES)
 
 _TOP = ("campaign", "uncertain")
-_CAMPAIGN_KEYS = ("mission", "controllers", "runs", "seed", "config", "name")
+_CAMPAIGN_KEYS = ("mission", "controllers", "runs", "seed", "config", "name", "noise", "gust")
 _DIST_KEYS = {"uniform": ("low", "high"), "normal": ("sigma", "low", "high"),
               "choice": ("values",)}
 _SEEDS = ("noise_seed", "gust_seed", "joint_seed")
@@ -168,6 +173,8 @@ class Campaign:
     nominal: Params = field(repr=False)
     name: str = ""
     config: str | None = None
+    noise: bool = True
+    gust: str = "light"
     source: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -297,9 +304,10 @@ def _check_range(u: Uncertain, nominal: Params) -> None:
             raise SpecError(f"{where}: the payload is in kg (relative = false)")
         for v in ends:
             kg = _number(f"{where} value", v)
-            if not 0.0 <= kg <= MAX_PAYLOAD:
-                raise SpecError(f"{where}: {kg:g} kg is out of range: allowed [0, "
-                                f"{MAX_PAYLOAD:g}] kg")
+            top = float(nominal.arm.payload_max)
+            if not 0.0 <= kg <= top:
+                raise SpecError(f"{where}: {kg:g} kg is out of range: allowed [0, {top:g}] kg "
+                                "(arm.payload_max)")
         return
     if u.name == "gust":
         if u.dist != "choice" or u.relative:
@@ -380,9 +388,15 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
     name = camp.get("name", "")
     if not isinstance(name, str):
         raise SpecError(f"campaign.name = {name!r}: a string")
+    noise = camp.get("noise", True)
+    if not isinstance(noise, bool):
+        raise SpecError(f"campaign.noise = {noise!r}: true or false")
+    gust = camp.get("gust", "light")
+    if gust not in GUST_VALUES:
+        raise SpecError(f"campaign.gust = {gust!r}: allowed {list(GUST_VALUES)}")
     return Campaign(mission=mission, controllers=tuple(ctrl), runs=runs, seed=seed,
                     uncertain=items, nominal=nominal, name=name, config=config,
-                    source={k: raw[k] for k in raw})
+                    noise=noise, gust=gust, source={k: raw[k] for k in raw})
 
 
 def load_campaign(path: str | Path) -> Campaign:

@@ -97,6 +97,7 @@ __all__ = [
     "sensor_noise",
     "sensor_sigma",
     "servo_torque",
+    "stack_params",
 ]
 
 #: Default plant RK4 steps per controller sample: one (a 10 ms step at ts = 10 ms). Over the
@@ -265,7 +266,7 @@ class Loop:
         self.signals = tuple(have)
         self.plant_inputs = (needed if plant is not None else
                              PLANT_INPUTS + tuple(s for s in OPTIONAL_PLANT_INPUTS if s in have))
-        self._run = jax.jit(self._run_batch, static_argnames=("batched",))
+        self._run = jax.jit(self._run_batch, static_argnames=("batched", "batch_params"))
 
     # ------------------------------------------------------------------ the scan
     def _plant_rhs(self, params: Params, bparams: Mapping[str, Any], solver: str):
@@ -338,13 +339,14 @@ class Loop:
             off += size
         return jnp.concatenate([x0[None], rows[:, :18]]), sigs, rows[:, 18] > 0.5
 
-    def _run_batch(self, params, bparams, x0, exo, batched: bool):
+    def _run_batch(self, params, bparams, x0, exo, batched: bool, batch_params: bool = False):
         # the plant's linear solver by how XLA:CPU runs the loop (multibody.forward_dynamics):
         # a single run with one plant step per sample is one function (tandemarm.xla), a
         # batch (or a longer body) runs kernel by kernel
         if batched:
             return jax.vmap(functools.partial(self._run_one, solver="gauss-jordan"),
-                            in_axes=(None, 0, 0, 0))(params, bparams, x0, exo)
+                            in_axes=(0 if batch_params else None, 0, 0, 0))(
+                params, bparams, x0, exo)
         one_function = self.n_sub == 1 and xla.in_effect()
         return self._run_one(params, bparams, x0, exo,
                              solver="blocks" if one_function else "gauss-jordan")
@@ -368,24 +370,27 @@ class Loop:
         return exo_j, jnp.asarray(x0, dtype=float), n
 
     def compile(self, params: Params, bparams: Mapping[str, Any], x0, exo: Mapping[str, Any],
-                *, batched: bool = False):
+                *, batched: bool = False, batch_params: bool = False):
         """Compile :meth:`run` for inputs shaped like these (their values are not used) and
         keep the program: a later :meth:`run` on inputs of the same shapes and structure
         starts at once. Returns the shapes of the outputs ``(x, signals, ok)``
         (``jax.ShapeDtypeStruct``)."""
         exo_j, x0, _ = self._inputs(x0, exo, batched)
-        lowered = self._run.lower(params, bparams, x0, exo_j, batched=batched)
+        self._check_batch_params(batched, batch_params)
+        lowered = self._run.lower(params, bparams, x0, exo_j, batched=batched,
+                                  batch_params=batch_params)
         lowered.compile()
         return lowered.out_info
 
     def run(self, params: Params, bparams: Mapping[str, Any], x0, exo: Mapping[str, Any], *,
-            batched: bool = False, check: bool = True) -> LoopResult:
+            batched: bool = False, batch_params: bool = False, check: bool = True
+            ) -> LoopResult:
         """Simulate; ``exo[name]`` has one row per sample (a leading batch axis if batched).
 
         Parameters
         ----------
         params : Params
-            Physical parameters (shared by the batch).
+            Physical parameters: shared by the batch, or one per run (``batch_params``).
         bparams : mapping block name → pytree
             Each block's parameters (stacked along a leading axis if ``batched``).
         x0 : array_like, (18,) or (batch, 18)
@@ -394,6 +399,12 @@ class Loop:
             The exogenous signals named at construction.
         batched : bool
             ``vmap`` over the leading axis of ``bparams``, ``x0`` and ``exo``.
+        batch_params : bool
+            With ``batched``: ``params`` is one vehicle per run, its leaves stacked along a
+            leading axis (``jax.tree.map(jnp.stack, ...)`` of parameter sets with the same
+            static fields, :func:`stack_params`); the parameters are traced, so one
+            compilation serves every vehicle of the batch shape (a Monte Carlo campaign,
+            :mod:`tandemarm.campaign`).
         check : bool
             Raise :class:`SimulationDiverged` if a state became non-finite.
 
@@ -402,7 +413,9 @@ class Loop:
         LoopResult
         """
         exo_j, x0, n = self._inputs(x0, exo, batched)
-        xs, sigs, oks = self._run(params, bparams, x0, exo_j, batched=batched)
+        self._check_batch_params(batched, batch_params)
+        xs, sigs, oks = self._run(params, bparams, x0, exo_j, batched=batched,
+                                  batch_params=batch_params)
         signals = {k: np.asarray(v, dtype=float) for k, v in exo_j.items()}
         signals.update({k: np.asarray(v) for k, v in sigs.items()})
         res = LoopResult(t=np.arange(n) * self.ts, x=np.asarray(xs), signals=signals,
@@ -410,6 +423,35 @@ class Loop:
         if check:
             check_result(res, self.ts)
         return res
+
+
+    @staticmethod
+    def _check_batch_params(batched: bool, batch_params: bool) -> None:
+        if batch_params and not batched:
+            raise WiringError("batch_params=True needs batched=True (one vehicle per run of "
+                              "a batch)")
+
+
+def stack_params(params: Sequence[Params]) -> Params:
+    """One :class:`~tandemarm.params.Params` whose leaves hold ``params``' values stacked along
+    a new leading axis (for :meth:`Loop.run` with ``batch_params=True``); the static fields
+    (model choices, counts) must agree.
+
+    Raises
+    ------
+    ValueError
+        If ``params`` is empty or two sets differ in a static field.
+    """
+    params = list(params)
+    if not params:
+        raise ValueError("stack_params: no parameter sets")
+    ref = jax.tree.structure(params[0])
+    for i, p in enumerate(params[1:], 1):
+        if jax.tree.structure(p) != ref:
+            raise ValueError(f"stack_params: parameter set {i} differs from set 0 in a static "
+                             "field (a model choice or a count); only numbers can vary in a "
+                             "batch")
+    return jax.tree.map(lambda *a: np.stack([np.asarray(v) for v in a]), *params)
 
 
 def check_result(res: LoopResult, ts: float) -> None:

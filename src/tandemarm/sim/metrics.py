@@ -44,6 +44,7 @@ __all__ = [
     "compile_per_sample_batch",
     "derived",
     "describe_lost",
+    "gripper_world_batch",
     "lost_control",
     "lost_runs",
     "per_sample_batch",
@@ -99,6 +100,14 @@ def _per_sample(params: Params, x, omega, delta, tau, wind, payload, x_trim, ub_
         cat(x, x_trim), cat(omega, om0), cat(delta, de0), cat(tau, tau0),
         cat(wind, jnp.zeros(3)), cat(payload, jnp.zeros(())))
     return ee, xdot[:-1], F[:-1], M[:-1], F[-1], M[-1]
+
+
+@jax.jit
+def gripper_world_batch(params: Params, x):
+    """Gripper position in the earth frame [m], (B, N, 3), of runs ``x`` (B, N, 18) flown by
+    one vehicle each: ``params``' leaves stacked along the runs
+    (:func:`tandemarm.sim.closed_loop.stack_params`)."""
+    return jax.vmap(lambda p, xs: jax.vmap(lambda s: _ee_world(p, s))(xs))(params, x)
 
 
 def _to_f(params: Params, F, M):

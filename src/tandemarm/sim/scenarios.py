@@ -85,6 +85,7 @@ __all__ = [
     "ee_path",
     "random_joint_motion",
     "run_scenarios",
+    "scenario_signals",
 ]
 
 SCENARIOS = ("1", "2", "3.1", "3.2", "3.3", "4")
@@ -109,7 +110,6 @@ PUSH_ON, PUSH_OFF = 4.0, 9.0  # s, scenario 4: the push is held for 5 s
 PUSHES = (("push up", (0.0, 0.0, -1.0)), ("push back", (-1.0, 0.0, 0.0)),
           ("push side", (0.0, -1.0, 0.0)))
 GUST_ALTITUDE = 2.0  # m, hover height for the Dryden scales (scenario 3.3)
-
 
 
 @dataclass(frozen=True)
@@ -364,10 +364,15 @@ def _gripper_targets(params: Params, q: np.ndarray, origin: np.ndarray) -> np.nd
     return out
 
 
-def _signals(name: str, r_i: int, run: RunSpec, params: Params, origin, n_max: int, seed: int,
-             noise: bool) -> dict[str, np.ndarray]:
-    """Every exogenous signal of one run (:data:`~tandemarm.sim.closed_loop.
-    SCENARIO_EXOGENOUS`), padded to ``n_max`` samples (the last reference held at rest)."""
+def scenario_signals(name: str, r_i: int, run: RunSpec, params: Params, origin, n_max: int,
+                     seed: int, noise: bool, noise_params: Params | None = None
+                     ) -> dict[str, np.ndarray]:
+    """Every exogenous signal of run ``r_i`` of scenario ``name``
+    (:data:`~tandemarm.sim.closed_loop.SCENARIO_EXOGENOUS`), padded to ``n_max`` samples (the
+    last reference held at rest). The gripper target is the forward kinematics of ``params``'
+    arm from ``origin`` [m]; the sensor noise (if ``noise``) is drawn for seed ``seed`` with the
+    sigmas of ``noise_params`` (default ``params``: a vehicle whose sensors differ from the
+    nominal one's, in a campaign)."""
     n = run.p_ref.shape[0]
     pad = n_max - n
     base = {"p_ref": run.p_ref, "q_ref": run.q_ref, "payload": run.payload,
@@ -387,8 +392,9 @@ def _signals(name: str, r_i: int, run: RunSpec, params: Params, origin, n_max: i
     # one noise stream per (seed, scenario, run): distinct for every run of a call, the same
     # for every controller
     stream = (seed * len(SCENARIOS) + SCENARIOS.index(name)) * 10 + r_i
-    base["noise"] = sensor_noise(params, n_max, stream) if noise else np.zeros((n_max, 18))
-    base["imu_noise"] = imu_noise(params, n_max, stream) if noise else np.zeros((n_max, 3))
+    pn = params if noise_params is None else noise_params
+    base["noise"] = sensor_noise(pn, n_max, stream) if noise else np.zeros((n_max, 18))
+    base["imu_noise"] = imu_noise(pn, n_max, stream) if noise else np.zeros((n_max, 3))
     return base
 
 
@@ -408,7 +414,8 @@ def _batches(names, params, designs: dict[str, Any], controllers, seed, noise, d
     for name, sc in scen.items():
         for r_i, run in enumerate(sc.runs):
             origin = np.asarray(designs[controllers[0]].x_trim)[0:3]
-            signals[(name, r_i)] = _signals(name, r_i, run, params, origin, n_max, seed, noise)
+            signals[(name, r_i)] = scenario_signals(name, r_i, run, params, origin, n_max, seed,
+                                                    noise)
     out = []
     for cs in groups.values():
         ctrl = {c: controller(c) for c in cs}

@@ -1,0 +1,193 @@
+"""Campaign runs (issue 17): in one process, on a local Dask cluster, on a scheduler the test
+starts, killed and resumed; a changed specification refused; a diverging run is a row.
+
+The campaign: scenario 3.1 with the BC, 6 runs in batches of 2, mass ±10 % and the vehicle's
+inertia either nominal or 1000× smaller (−99.9 %). With seed 0 run 1 draws the tiny inertia:
+the attitude loop, designed on the nominal vehicle, then has 1000× its loop gain and the
+state overflows within a fraction of a second — a diverged row, beside a healthy run in the
+same batch.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tandemarm import status
+from tandemarm.campaign.runner import CampaignDirError, run_campaign
+from tandemarm.campaign.schema import KEEP_SAMPLE, PRIMARY
+from tandemarm.campaign.spec import load_campaign
+
+SPEC = """
+[campaign]
+name = "test"
+mission = "3.1"
+controllers = ["bc"]
+runs = 6
+seed = 0
+
+[uncertain."vehicle.mass"]
+dist = "uniform"
+relative = true
+low = -0.1
+high = 0.1
+
+[uncertain."vehicle.inertia"]
+dist = "choice"
+relative = true
+values = [0.0, 0.0, -0.999]
+"""
+BATCH = 2
+
+pytestmark = [pytest.mark.heavy, pytest.mark.slow]
+
+
+def _rows(d: Path) -> list[dict]:
+    import pyarrow.parquet as pq
+
+    return pq.read_table(d / "runs.parquet").to_pylist()
+
+
+def _same(a: list[dict], b: list[dict]) -> None:
+    assert len(a) == len(b)
+    for r, s in zip(a, b, strict=True):
+        assert r.keys() == s.keys()
+        for k in r:
+            x, y = r[k], s[k]
+            both_nan = isinstance(x, float) and isinstance(y, float) and math.isnan(x) \
+                and math.isnan(y)
+            assert x == y or both_nan, f"run {r['index']} column {k}: {x!r} != {y!r}"
+
+
+@pytest.fixture(scope="module")
+def spec(tmp_path_factory) -> Path:
+    p = tmp_path_factory.mktemp("spec") / "camp.toml"
+    p.write_text(SPEC, encoding="utf-8")
+    return p
+
+
+@pytest.fixture(scope="module")
+def reference(spec, tmp_path_factory) -> tuple[Path, list[dict]]:
+    """The campaign flown uninterrupted in this process."""
+    d = tmp_path_factory.mktemp("ref") / "camp"
+    res = run_campaign(load_campaign(spec), d, workers=0, batch_size=BATCH)
+    assert res.complete and res.flown == 6
+    return d, _rows(d)
+
+
+def test_rows_are_the_campaign(spec, reference):
+    """Every run once, its draws as the specification draws them, the tiny-inertia runs
+    diverged (and only they), the kept trajectories on disk."""
+    camp = load_campaign(spec)
+    d, rows = reference
+    assert [r["index"] for r in rows] == list(range(6))
+    tiny = []
+    for r in rows:
+        draw = camp.draw(r["index"])
+        assert r["draw.vehicle.mass"] == draw.values["vehicle.mass"]
+        assert r["draw.vehicle.inertia"] == draw.values["vehicle.inertia"]
+        assert r["noise_seed"] == draw.noise_seed and r["error"] == ""
+        if draw.values["vehicle.inertia"] < -0.5:
+            tiny.append(r["index"])
+            assert r["diverged"] and r["lost"] and 0.0 <= r["diverged_at_s"] < 1.0
+        else:
+            assert not r["diverged"] and math.isnan(r["diverged_at_s"])
+            assert 0.05 < r["ee_max_m"] < 2.0  # the BC's gripper error (docs/simulation.md)
+    assert tiny and len(tiny) < 6  # the seed gives both kinds (run 1 diverges)
+    kept = [r["index"] for r in rows if r["traj_file"]]
+    assert set(range(KEEP_SAMPLE)) <= set(kept)
+    worst = max(rows, key=lambda r: r[PRIMARY["3.1"]])
+    assert worst["traj_file"] and (d / worst["traj_file"]).is_file()
+    import numpy as np
+
+    with np.load(d / rows[0]["traj_file"]) as z:
+        assert z["0.x"].shape == (z["t"].shape[0] + 1, 18)
+
+
+def test_local_cluster_gives_identical_rows(spec, reference, tmp_path):
+    res = run_campaign(load_campaign(spec), tmp_path / "c", workers=2, batch_size=BATCH)
+    assert res.complete
+    _same(_rows(tmp_path / "c"), reference[1])
+
+
+def _wait_for(path: Path, proc: subprocess.Popen, timeout: float) -> None:
+    t0 = time.monotonic()
+    while not path.exists():
+        if proc.poll() is not None:
+            raise AssertionError(f"{proc.args[:4]} exited early with {proc.returncode}")
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"{path} not written within {timeout} s")
+        time.sleep(0.1)
+
+
+def test_a_running_scheduler_gives_identical_rows(spec, reference, tmp_path):
+    """A real Dask scheduler and worker, started here as their own processes."""
+    sched_file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                               "--scheduler-file", str(sched_file), "--port", "0",
+                               "--no-dashboard"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)]
+    try:
+        _wait_for(sched_file, procs[0], 60)
+        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker",
+                                       "--scheduler-file", str(sched_file), "--nthreads", "1",
+                                       "--nworkers", "1", "--no-dashboard"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        addr = json.loads(sched_file.read_text())["address"]
+        from dask.distributed import Client
+
+        with Client(addr, timeout="60s") as cl:
+            cl.wait_for_workers(1, timeout=60)
+        res = run_campaign(load_campaign(spec), tmp_path / "c", scheduler=addr,
+                           batch_size=BATCH)
+        assert res.complete
+        _same(_rows(tmp_path / "c"), reference[1])
+    finally:
+        for p in reversed(procs):
+            p.kill()
+            p.wait(30)
+
+
+def test_sigkill_midway_then_resume(spec, reference, tmp_path):
+    """Killed (SIGKILL) after its first batch is written and before the last, the campaign
+    started again flies only what is missing: every run once, the same rows."""
+    d = tmp_path / "c"
+    cmd = [sys.executable, "-m", "tandemarm.cli", "campaign", "run", str(spec), "--out",
+           str(d), "--workers", "0", "--batch", str(BATCH)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        t0 = time.monotonic()
+        while not any((d / "parts").glob("*.parquet")):
+            assert proc.poll() is None, proc.stdout.read()
+            assert time.monotonic() - t0 < 400, "no batch finished in 400 s"
+            time.sleep(0.01)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+    finally:
+        proc.kill()
+    parts = sorted(p.name for p in (d / "parts").glob("*.parquet"))
+    assert 1 <= len(parts) < 3 and not (d / "runs.parquet").exists()  # killed mid-way
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert out.returncode == status.OK, out.stderr
+    assert f"{2 * len(parts)} of 6 done" in out.stdout  # only the missing runs flown
+    _same(_rows(d), reference[1])
+
+
+def test_another_spec_is_refused(spec, reference, tmp_path):
+    d = reference[0]
+    changed = tmp_path / "changed.toml"
+    changed.write_text(SPEC.replace("runs = 6", "runs = 7"), encoding="utf-8")
+    with pytest.raises(CampaignDirError, match="holds another campaign"):
+        run_campaign(load_campaign(changed), d, workers=0)
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "x.txt").write_text("not a campaign")
+    with pytest.raises(CampaignDirError, match="not a campaign directory"):
+        run_campaign(load_campaign(spec), tmp_path / "other", workers=0)
