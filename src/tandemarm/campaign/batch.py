@@ -11,10 +11,11 @@ its nominal design, as a real one would: the plant is what is uncertain.
   trim (:func:`tandemarm.trim.hover_trim`; the nominal trim when no vehicle parameter is
   uncertain).
 * The specials (:data:`tandemarm.campaign.spec.SPECIAL`): the payload is grasped at the
-  gripper at t = 1 s (scenario 3.2's grasp time; in 3.2 it replaces the 100 g), the arm's
-  controller told its mass at the grasp, the platform's not; the gust severity gives the run a
-  Dryden wind at 2 m (scenario 3.3's; in 3.3 it replaces ``campaign.gust``), seeded by the
-  run's gust seed.
+  gripper at t = 1 s (scenario 3.2's grasp time; in 3.2 it replaces the 100 g; in a user
+  mission, :mod:`tandemarm.sim.missions`, it is the mass each of the mission's grasps picks
+  up), the arm's controller told its mass at the grasp, the platform's not; the gust
+  severity gives the run a Dryden wind at 2 m (scenario 3.3's; in 3.3 it replaces
+  ``campaign.gust``, in a user mission its ``gust``), seeded by the run's gust seed.
 * Every run of the batch is one lane of :meth:`tandemarm.sim.closed_loop.Loop.run` with
   ``batch_params=True``: the parameters are traced, so one compilation serves every vehicle
   of the batch shape. A batch shorter than ``batch_size`` (the campaign's last) is padded
@@ -80,10 +81,18 @@ def mission_for(campaign: Campaign, draw: RunDraw, ts: float) -> Scenario:
     from tandemarm.env.wind import V_REF, dryden_series, wind_ned  # lazy: SciPy's signal
 
     name = campaign.mission
-    sev = draw.values.get("gust", campaign.gust if name == "3.3" else "none")
     seed = draw.joint_seed if name == "2" else draw.gust_seed
-    sc = build_scenario(name, campaign.nominal, ts=ts, seed=seed,
-                        gust=sev if sev != "none" else "light")
+    if name == "user":
+        from tandemarm.sim.missions import build_mission
+
+        sc = build_mission(campaign.mission_table, campaign.nominal, ts=ts)
+        default = sc.info["gust"]
+    else:
+        default = campaign.gust if name == "3.3" else "none"
+    sev = draw.values.get("gust", default)
+    if name != "user":
+        sc = build_scenario(name, campaign.nominal, ts=ts, seed=seed,
+                            gust=sev if sev != "none" else "light")
     n = sc.runs[0].p_ref.shape[0]
     wind = None
     if sev == "none":
@@ -94,10 +103,17 @@ def mission_for(campaign: Campaign, draw: RunDraw, ts: float) -> Scenario:
     change: dict[str, Any] = {}
     if wind is not None:
         change["wind"] = wind
+    runs = sc.runs
     if "payload" in draw.values:
-        pl = np.where(np.arange(n) * ts >= GRASP_T, float(draw.values["payload"]), 0.0)
-        change.update(payload=pl, payload_est=pl)
-    runs = tuple(dataclasses.replace(r, **change) for r in sc.runs) if change else sc.runs
+        m = float(draw.values["payload"])
+        if name == "user":  # the drawn mass is what each of the mission's grasps picks up
+            runs = tuple(dataclasses.replace(r, payload=np.where(r.payload > 0, m, 0.0),
+                                             payload_est=np.where(r.payload > 0, m, 0.0))
+                         for r in runs)
+        else:
+            pl = np.where(np.arange(n) * ts >= GRASP_T, m, 0.0)
+            change.update(payload=pl, payload_est=pl)
+    runs = tuple(dataclasses.replace(r, **change) for r in runs) if change else runs
     info = {**sc.info, "gust": sev, "payload_kg": float(draw.values.get("payload", 0.0)),
             "seed": seed}
     return dataclasses.replace(sc, runs=runs, info=info)
@@ -264,7 +280,7 @@ def fly_batch(campaign: Campaign, controller: str, design, indices: Sequence[int
             tr = {"t": res.t, "x": res.x[lane], "ok": res.ok[lane], "ee": ee[lane]}
             tr.update({k: v[lane] for k, v in res.signals.items() if k not in skip})
             if run.ee_ref is not None:
-                tr["ee_ref"] = run.ee_ref + np.asarray(design.x_trim, float)[0:3]
+                tr["ee_ref"] = run.gripper_target(design.x_trim)
             traj[(run.label, controller)] = tr
             oks.append(tr["ok"])
         m = met.scenario_metrics(ln.params, sc, traj, (controller,))

@@ -53,8 +53,8 @@ METRICS = (
     Metric("rmse_y_m", "m", "position RMSE y"),
     Metric("rmse_z_m", "m", "position RMSE z"),
     Metric("rmse_psi_deg", "deg", "heading RMSE"),
-    Metric("ee_max_m", "m", "gripper error, max", ("3.1", "3.2", "3.3", "4")),
-    Metric("ee_rms_m", "m", "gripper error, RMS", ("3.1", "3.2", "3.3", "4")),
+    Metric("ee_max_m", "m", "gripper error, max", ("3.1", "3.2", "3.3", "4", "user")),
+    Metric("ee_rms_m", "m", "gripper error, RMS", ("3.1", "3.2", "3.3", "4", "user")),
     Metric("t5_x_s", "s", "step x: time to within 5 %", ("1",)),
     Metric("t5_y_s", "s", "step y: time to within 5 %", ("1",)),
     Metric("t5_z_s", "s", "step z: time to within 5 %", ("1",)),
@@ -71,7 +71,7 @@ METRICS = (
 #: The metric a mission's runs are ranked by (the worst runs' trajectories are kept, the
 #: sensitivity is computed on it).
 PRIMARY = {"1": "rmse_x_m", "2": "rmse_y_m", "3.1": "ee_max_m", "3.2": "ee_max_m",
-           "3.3": "ee_max_m", "4": "push_max_m"}
+           "3.3": "ee_max_m", "4": "push_max_m", "user": "ee_max_m"}
 
 #: Per-run seeds drawn with the run (:class:`tandemarm.campaign.spec.RunDraw`).
 SEED_COLUMNS = ("noise_seed", "gust_seed", "joint_seed")

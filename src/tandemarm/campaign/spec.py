@@ -7,7 +7,8 @@ checks the specification and draws the runs; flying them is the runner's job.
 The specification is a TOML file::
 
     [campaign]
-    mission = "2"                   # a scenario of tandemarm.sim.scenarios.SCENARIOS
+    mission = "2"                   # a scenario of tandemarm.sim.scenarios.SCENARIOS, or
+                                    # "user" with a [mission] table (tandemarm.sim.missions)
     controllers = ["bc", "ac", "wbc"]
     runs = 200                      # runs per controller
     seed = 0                        # master seed
@@ -108,7 +109,7 @@ SPECIAL = ("payload", "gust")
 #: Severities ``gust`` may take (``"none"``: calm air).
 GUST_VALUES = ("none", *SEVERITIES)
 
-_TOP = ("campaign", "uncertain")
+_TOP = ("campaign", "uncertain", "mission")
 _CAMPAIGN_KEYS = ("mission", "controllers", "runs", "seed", "config", "name", "noise", "gust")
 _DIST_KEYS = {"uniform": ("low", "high"), "normal": ("sigma", "low", "high"),
               "choice": ("values",)}
@@ -175,6 +176,7 @@ class Campaign:
     config: str | None = None
     noise: bool = True
     gust: str = "light"
+    mission_table: dict | None = field(default=None, repr=False)
     source: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -358,8 +360,12 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
     if extra:
         raise SpecError(f"campaign: unknown key(s) {extra}; allowed {list(_CAMPAIGN_KEYS)}")
     mission = camp.get("mission")
-    if mission not in SCENARIOS:
-        raise SpecError(f"campaign.mission = {mission!r}: allowed {list(SCENARIOS)}")
+    if mission not in (*SCENARIOS, "user"):
+        raise SpecError(f"campaign.mission = {mission!r}: allowed {list(SCENARIOS)} or "
+                        "\"user\" (with a [mission] table)")
+    if (mission == "user") != ("mission" in raw):
+        raise SpecError("[mission] (a user mission) goes with campaign.mission = \"user\", "
+                        f"and only with it (campaign.mission = {mission!r})")
     ctrl = camp.get("controllers")
     if isinstance(ctrl, str):
         ctrl = [ctrl]
@@ -394,9 +400,19 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
     gust = camp.get("gust", "light")
     if gust not in GUST_VALUES:
         raise SpecError(f"campaign.gust = {gust!r}: allowed {list(GUST_VALUES)}")
+    table = None
+    if mission == "user":
+        from tandemarm.sim.missions import MissionError, check_mission
+
+        table = dict(raw["mission"]) if isinstance(raw["mission"], Mapping) else raw["mission"]
+        try:
+            check_mission(table, nominal)
+        except MissionError as err:
+            raise SpecError(str(err)) from None
     return Campaign(mission=mission, controllers=tuple(ctrl), runs=runs, seed=seed,
                     uncertain=items, nominal=nominal, name=name, config=config,
-                    noise=noise, gust=gust, source={k: raw[k] for k in raw})
+                    noise=noise, gust=gust, mission_table=table,
+                    source={k: raw[k] for k in raw})
 
 
 def load_campaign(path: str | Path) -> Campaign:

@@ -125,6 +125,18 @@ class RunSpec:
     ee_ref: np.ndarray | None = None  # (N, 3) gripper path in Σb [m] (the earth-frame
     #: target is the ideal hover pose plus this)
     f_ee: np.ndarray | None = None  # (N, 3) N, external force on the gripper, earth frame
+    base_ref: np.ndarray | None = None  # (N, 9) the vehicle's reference position [m] and its
+    #: two derivatives, NED, that the gripper target moves with (a user mission,
+    #: tandemarm.sim.missions; None: the hover point)
+
+    def gripper_target(self, origin) -> np.ndarray | None:
+        """The gripper's target position in the earth frame (N, 3) [m] for a hover point
+        ``origin`` (3,) [m]: the path in Σb plus the vehicle's reference; None if the run
+        has no gripper task."""
+        if self.ee_ref is None:
+            return None
+        out = self.ee_ref + np.asarray(origin, float)[None, 0:3]
+        return out if self.base_ref is None else out + self.base_ref[:, 0:3]
 
 
 @dataclass(frozen=True)
@@ -380,6 +392,8 @@ def scenario_signals(name: str, r_i: int, run: RunSpec, params: Params, origin, 
             "f_ee": np.zeros((n, 3)) if run.f_ee is None else run.f_ee}
     if run.ee_ref is not None:
         base["ee_ref"] = _gripper_targets(params, run.q_ref, origin)
+        if run.base_ref is not None:  # the vehicle's reference moves the target with it
+            base["ee_ref"] = base["ee_ref"] + run.base_ref
         base["ee_mode"] = np.ones(n)
     else:
         base["ee_ref"] = np.zeros((n, 9))
@@ -391,7 +405,9 @@ def scenario_signals(name: str, r_i: int, run: RunSpec, params: Params, origin, 
         base["ee_ref"][n:, 3:] = 0.0
     # one noise stream per (seed, scenario, run): distinct for every run of a call, the same
     # for every controller
-    stream = (seed * len(SCENARIOS) + SCENARIOS.index(name)) * 10 + r_i
+    # (a user mission, not in SCENARIOS, takes the index after them)
+    k = SCENARIOS.index(name) if name in SCENARIOS else len(SCENARIOS)
+    stream = (seed * len(SCENARIOS) + k) * 10 + r_i
     pn = params if noise_params is None else noise_params
     base["noise"] = sensor_noise(pn, n_max, stream) if noise else np.zeros((n_max, 18))
     base["imu_noise"] = imu_noise(pn, n_max, stream) if noise else np.zeros((n_max, 3))
@@ -566,7 +582,7 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
                        if k not in ("noise", "imu_noise", "ee_ref", "ee_mode")})
             run = next(r for r in scen[nm].runs if r.label == label)
             if run.ee_ref is not None:
-                tr["ee_ref"] = run.ee_ref + np.asarray(designs[c].x_trim[0:3])
+                tr["ee_ref"] = run.gripper_target(designs[c].x_trim)
             tr.update(met.derived(params, designs[c], tr,
                                   pre=(tuple(a[j] for a in pre), at_trim)))
             runs[(nm, label, c)] = tr

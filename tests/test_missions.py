@@ -1,0 +1,103 @@
+"""User missions as data (issue 17, tandemarm.sim.missions): the references they build
+against the forward kinematics and the timing they state, and the refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tandemarm.campaign.spec import SpecError, parse_campaign
+from tandemarm.model.multibody import end_effector
+from tandemarm.sim.missions import MissionError, build_mission
+
+TS = 0.01
+MISSION = {"duration": 20.0, "start": 1.0,
+           "gripper": [{"at": [0.0, 0.15, 0.30], "move": 1.5, "dwell": 2.0},
+                       {"at": [0.55, 0.10, 0.28], "frame": "earth", "move": 2.0, "dwell": 3.0}],
+           "vehicle": [{"at": [0.5, 0.0, 0.0], "t": 2.0, "move": 4.0}],
+           "grasp": [{"t": 9.0, "mass": 0.2}]}
+
+
+def test_waypoints_reached_and_held(params):
+    """At the end of each move the forward kinematics of the joint reference is the waypoint
+    (Σb; the earth-frame one relative to the vehicle's reference then), held through the
+    dwell with zero joint rates."""
+    run = build_mission(MISSION, params, ts=TS).runs[0]
+    k1 = round((1.0 + 1.5) / TS)  # first move ends
+    k2 = round((1.0 + 1.5 + 2.0 + 2.0) / TS)  # second ends
+    fk = np.asarray(end_effector(params.arm, run.q_ref[k1, :3]))
+    assert np.allclose(fk, [0.0, 0.15, 0.30], atol=1e-9)
+    fk2 = np.asarray(end_effector(params.arm, run.q_ref[k2, :3]))
+    base = run.base_ref[k2, 0:3]
+    assert np.allclose(base, [0.5, 0.0, 0.0], atol=1e-12)  # the vehicle's move ended at 6 s
+    assert np.allclose(fk2 + base, [0.55, 0.10, 0.28], atol=1e-9)
+    dwell = slice(k2, k2 + round(3.0 / TS))
+    assert np.all(run.q_ref[dwell, 3:] == 0.0)
+    assert np.allclose(run.ee_ref[k2], fk2, atol=1e-12)
+
+
+def test_timing_and_derivatives(params):
+    """The vehicle's reference: its velocity integrates to its position (exact quintic
+    derivatives), it starts at 2 s; the payload steps at the grasp."""
+    run = build_mission(MISSION, params, ts=TS).runs[0]
+    t = np.arange(run.p_ref.shape[0]) * TS
+    x, v, a = run.base_ref[:, 0], run.base_ref[:, 3], run.base_ref[:, 6]
+    assert np.all(x[t <= 2.0] == 0.0) and x[-1] == pytest.approx(0.5, abs=1e-15)
+    from scipy.integrate import cumulative_trapezoid
+
+    # trapezoid rule: error about h^2 T max|x'''| / 12, 1e-6 m at h = 10 ms
+    assert np.allclose(cumulative_trapezoid(v, dx=TS, initial=0.0), x, atol=1e-5)
+    assert np.allclose(cumulative_trapezoid(a, dx=TS, initial=0.0), v, atol=1e-5)
+    assert np.allclose(run.p_ref[:, 0], x) and np.all(run.p_ref[:, 3] == 0.0)
+    assert np.all(run.payload[t < 9.0 - 1e-9] == 0.0) and np.all(run.payload[t >= 9.0] == 0.2)
+    assert np.array_equal(run.payload, run.payload_est)
+
+
+@pytest.mark.parametrize(("change", "match"), [
+    ({"duration": 0.0}, r"mission.duration = 0: allowed \(0, 600\]"),
+    ({"foo": 1}, r"unknown key\(s\) \['foo'\]"),
+    ({"gripper": [{"at": [0.0, 0.0, 2.0]}]}, r"mission.gripper\[0\].at: .*unreachable"),
+    ({"gripper": [{"at": [0.0, 0.15]}]}, r"mission.gripper\[0\].at = .*three numbers"),
+    ({"gripper": [{"at": [0.0, 0.15, 0.3], "frame": "world"}]}, r"frame = 'world'"),
+    ({"gripper": [{"at": [0.0, 0.15, 0.3], "move": 30.0}]}, r"move = 30: allowed \(0, 20\]"),
+    ({"vehicle": [{"at": [1.0, 0.0, 0.0], "t": 18.0, "move": 4.0}]}, "after the mission's"),
+    ({"grasp": [{"t": 5.0, "mass": 0.9}]}, r"mission.grasp\[0\].mass = 0.9: allowed \[0, 0.5\]"),
+    ({"gust": "storm"}, r"mission.gust = 'storm'"),
+])
+def test_refused_with_the_field_named(params, change, match):
+    with pytest.raises(MissionError, match=match):
+        build_mission({**MISSION, **change}, params, ts=TS)
+
+
+def test_campaign_takes_a_user_mission():
+    raw = {"campaign": {"mission": "user", "controllers": ["wbc"], "runs": 2},
+           "mission": MISSION}
+    assert parse_campaign(raw).mission_table["duration"] == 20.0
+    with pytest.raises(SpecError, match=r"mission.gripper\[0\].at"):
+        parse_campaign({**raw, "mission": {**MISSION, "gripper": [{"at": [0, 0, 2.0]}]}})
+    with pytest.raises(SpecError, match=r"\[mission\] .* goes with campaign.mission"):
+        parse_campaign({"campaign": {"mission": "2", "controllers": ["bc"], "runs": 2},
+                        "mission": MISSION})
+    with pytest.raises(SpecError, match=r"\[mission\]"):
+        parse_campaign({"campaign": {"mission": "user", "controllers": ["bc"], "runs": 2}})
+
+
+def test_gripper_target_moves_with_the_vehicle(params):
+    """The target the whole-body controller tracks (position, velocity, acceleration in the
+    earth frame) is the vehicle's reference plus the arm's forward kinematics: its position
+    is the run's gripper target, its velocity the derivative of that position."""
+    from scipy.integrate import cumulative_trapezoid
+
+    from tandemarm.sim.scenarios import scenario_signals
+
+    sc = build_mission(MISSION, params, ts=TS)
+    run = sc.runs[0]
+    n = run.p_ref.shape[0]
+    sig = scenario_signals("user", 0, run, params, np.zeros(3), n, 0, noise=False)
+    ee = sig["ee_ref"]
+    assert np.allclose(ee[:, 0:3], run.gripper_target(np.zeros(3)), atol=1e-12)
+    assert np.allclose(cumulative_trapezoid(ee[:, 3:6], dx=TS, axis=0, initial=0.0),
+                       ee[:, 0:3] - ee[0, 0:3], atol=1e-4)
+    assert np.allclose(cumulative_trapezoid(ee[:, 6:9], dx=TS, axis=0, initial=0.0),
+                       ee[:, 3:6] - ee[0, 3:6], atol=1e-3)
+    assert np.all(sig["ee_mode"] == 1.0)
