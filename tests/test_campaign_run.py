@@ -191,3 +191,24 @@ def test_another_spec_is_refused(spec, reference, tmp_path):
     (tmp_path / "other" / "x.txt").write_text("not a campaign")
     with pytest.raises(CampaignDirError, match="not a campaign directory"):
         run_campaign(load_campaign(spec), tmp_path / "other", workers=0)
+
+
+def test_index_seeds_fly_what_tandemarm_scenario_flies(tmp_path):
+    """With ``seeds = "index"`` and no uncertainty, run i is ``run_scenarios(seed=i)``: the
+    same noise and references through another program (a batch of vehicles), equal to
+    rounding."""
+    from tandemarm.campaign.spec import parse_campaign
+    from tandemarm.sim.scenarios import run_scenarios
+
+    raw = {"campaign": {"mission": "3.1", "controllers": ["bc"], "runs": 2,
+                        "seeds": "index", "noise": True}}
+    res = run_campaign(parse_campaign(raw), tmp_path / "c", workers=0, batch_size=BATCH)
+    assert res.complete
+    rows = _rows(tmp_path / "c")
+    for i, r in enumerate(rows):
+        m = run_scenarios(["3.1"], controllers=("bc",), seed=i, noise=True)["3.1"].metrics
+        ref = m["runs"]["end effector"]["bc"]
+        assert r["ee_max_m"] == pytest.approx(ref["ee_error"]["max_norm_m"], rel=1e-9)
+        assert r["ee_rms_m"] == pytest.approx(ref["ee_error"]["rms_norm_m"], rel=1e-9)
+        assert r["rmse_y_m"] == pytest.approx(ref["rmse"]["y"], rel=1e-9)
+    assert rows[0]["ee_max_m"] != rows[1]["ee_max_m"]  # the seeds differ

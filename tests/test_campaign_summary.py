@@ -98,7 +98,7 @@ def test_statistics_against_numpy_and_errored_rows_left_out(tmp_path):
     # the mission's metrics only: scenario 2 defines no gripper error nor step times
     assert set(t["metrics"]) == {"rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_psi_deg",
                                  "sat_rotor_s", "sat_vane_s", "sat_joint_s",
-                                 "attitude_max_deg"}
+                                 "attitude_max_deg", "gust_side_max_m_s", "governor_share"}
     bc = t["controllers"]["bc"]
     assert (bc["rows"], bc["flown"], bc["errored"], bc["lost"], bc["diverged"]) == (
         200, 188, 12, 7, 1)
@@ -306,3 +306,12 @@ def test_matplotlib_and_scipy_imported_lazily():
         elif isinstance(node, ast.ImportFrom) and node.module:
             top.add(node.module.split(".")[0])
     assert "numpy" in top and not top & {"matplotlib", "scipy", "pyarrow"}
+
+
+def test_a_metric_zero_in_every_run_is_left_out_and_said(tmp_path):
+    """The gust across the heading in calm air is 0 in every run: no table, no panel, a note."""
+    rows = _cat(_rows("bc", 20, 1), _rows("ac", 20, 2))
+    rows["gust_side_max_m_s"] = [0.0] * 40
+    t = summarize(_campaign(tmp_path / "c", rows, runs=20), figures=False).tables
+    assert "gust_side_max_m_s" not in t["metrics"] and "sat_vane_s" in t["metrics"]
+    assert any("gust_side_max_m_s" in n for n in t["notes"])

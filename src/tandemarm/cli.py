@@ -227,7 +227,8 @@ def _cmd_campaign_run(args: argparse.Namespace) -> int:
     campaign = load_campaign(args.spec)
     require_flyable(campaign.nominal)  # an impossible nominal trim stops here
     out = args.out or str(Path("out") / f"campaign-{Path(args.spec).stem}")
-    res = run_campaign(campaign, out, workers=args.workers, scheduler=args.scheduler,
+    workers = min(os.cpu_count() or 1, 4) if args.workers is None else args.workers
+    res = run_campaign(campaign, out, workers=workers, scheduler=args.scheduler,
                        batch_size=args.batch, progress=lambda s: print(s, flush=True))
     if res.complete:
         print(f"summarize it: tandemarm campaign summarize {out}", flush=True)
@@ -401,9 +402,10 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--out", type=_out_dir, default=None,
                    help="campaign directory (default out/campaign-<spec name>); an existing "
                         "one of the same specification is resumed")
-    q.add_argument("--workers", type=_count, default=2,
-                   help="worker processes of the local Dask cluster (default 2; 0: fly in "
-                        "this process)")
+    q.add_argument("--workers", type=_count, default=None,
+                   help="worker processes of the local Dask cluster (default: one per core, "
+                        "at most 4: each compiles the loop and holds 1-3 GB; 0: fly in this "
+                        "process)")
     q.add_argument("--scheduler", default=None,
                    help="address of a running Dask scheduler (tcp://HOST:PORT) instead of a "
                         "local cluster")

@@ -147,12 +147,17 @@ def row_values(metrics: dict[str, Any], c: str, sc: Scenario, ok: Sequence[np.nd
     for ax in ("x", "y", "z", "psi"):
         out[f"t5_{ax}_s"] = float(steps[ax]["response_time_5pct_s"]) if ax in steps else _nan()
     out["overshoot_pct"] = largest(s["overshoot_pct"] for s in steps.values())
+    out["steady_error_m"] = largest(abs(float(s["steady_state_error"])) / (100.0 if ax == "psi"
+                                    else 1.0) for ax, s in steps.items())
     out["push_max_m"] = largest(r["push"]["max_displacement_m"] for r in rs if "push" in r)
     out["push_recovery_s"] = largest(r["push"]["recovery_s"] for r in rs if "push" in r)
     lim = [r["limits"] for r in rs]
     for col, key in (("sat_rotor_s", "omega"), ("sat_vane_s", "delta"), ("sat_joint_s", "tau")):
         out[col] = largest(m.get(f"{key}_saturated_fraction", 0.0) * sc.duration for m in lim)
     out["attitude_max_deg"] = largest(m["attitude_max_deg"] for m in lim)
+    out["gust_side_max_m_s"] = largest([r["wind"]["max_side_m_s"] for r in rs if "wind" in r]
+                                       or [0.0])
+    out["governor_share"] = largest(m.get("governor_reshaped_fraction", 0.0) for m in lim)
     lost = [m["lost_control_at_s"] for m in lim if m["lost_control"]]
     out["lost"] = bool(lost)
     out["lost_at_s"] = float(min(lost)) if lost else _nan()
@@ -263,7 +268,10 @@ def fly_batch(campaign: Campaign, controller: str, design, indices: Sequence[int
         x0 = np.stack([ln.x0 for ln in flown for _ in range(n_runs)])
         exo = {k: np.stack([e[k] for ln in flown for e in ln.exo]) for k in fill.exo[0]}
         loop = ctrl.loop(ts, 0, None)
-        bp = _stack_tree(ctrl.block_params(design), len(x0))
+        bp = ctrl.block_params(design)
+        if campaign.plain_l1 and "l1" in bp:  # the L1 predictor as printed (eqs 29-56)
+            bp["l1"] = {**bp["l1"], "sat_aware": np.asarray(0.0)}
+        bp = _stack_tree(bp, len(x0))
         res = loop.run(params, bp, x0, exo, batched=True, batch_params=True, check=False)
         n = res.t.shape[0]
         ee = np.asarray(met.gripper_world_batch(params, np.asarray(res.x)[:, :n]))

@@ -60,12 +60,17 @@ METRICS = (
     Metric("t5_z_s", "s", "step z: time to within 5 %", ("1",)),
     Metric("t5_psi_s", "s", "step ψ: time to within 5 %", ("1",)),
     Metric("overshoot_pct", "%", "step overshoot, largest axis", ("1",)),
+    Metric("steady_error_m", "m", "steady error after the step, largest axis (ψ: 1° counted "
+           "as 1 cm)", ("1",)),
     Metric("push_max_m", "m", "gripper displaced by the push, largest", ("4",)),
     Metric("push_recovery_s", "s", "back within 5 mm after the push's onset, longest", ("4",)),
     Metric("sat_rotor_s", "s", "time with a rotor speed at its limit"),
     Metric("sat_vane_s", "s", "time with a vane at its travel limit"),
     Metric("sat_joint_s", "s", "time with a joint torque at its limit"),
     Metric("attitude_max_deg", "deg", "largest roll or pitch"),
+    Metric("gust_side_max_m_s", "m/s", "largest gust across the heading (0 in calm air)"),
+    Metric("governor_share", "-", "share of samples whose joint reference the posture "
+           "governor reshaped (0 for controllers without one)"),
 )
 
 #: The metric a mission's runs are ranked by (the worst runs' trajectories are kept, the

@@ -15,6 +15,9 @@ The specification is a TOML file::
     config = "my_vehicle.toml"      # optional: the nominal vehicle (default: the paper's)
     noise = true                    # sensor noise (params.sensor), default on
     gust = "light"                  # Dryden severity of scenario 3.3's wind (default light)
+    seeds = "drawn"                 # per-run seeds drawn (default) or "index": run i, seed i
+    plain_l1 = false                # the AC's L1 predictor as printed (tandemarm scenario
+                                    # --plain-l1; default: actuator-aware)
 
     [uncertain."vehicle.mass"]      # any parameter by its dotted name
     dist = "uniform"
@@ -65,7 +68,10 @@ to any mission.
 Reproducibility: run ``i`` is a function of the specification and ``i`` alone. Each
 uncertain quantity draws from its own NumPy PCG64 stream, seeded by (master seed, run index,
 a hash of the quantity's name), so adding a quantity or changing ``runs`` changes no other
-draw; the run's noise, gust and joint-motion seeds are drawn the same way.
+draw; the run's noise, gust and joint-motion seeds are drawn the same way. With
+``campaign.seeds = "index"`` they are the run's index instead: run ``i`` then flies the
+noise, joint motion and gusts of ``tandemarm scenario MISSION --seed i`` (the seeds of
+``tandemarm targets --seeds 0:N``), so a campaign can regenerate a table over seeds 0 … N−1.
 """
 
 from __future__ import annotations
@@ -110,7 +116,10 @@ SPECIAL = ("payload", "gust")
 GUST_VALUES = ("none", *SEVERITIES)
 
 _TOP = ("campaign", "uncertain", "mission")
-_CAMPAIGN_KEYS = ("mission", "controllers", "runs", "seed", "config", "name", "noise", "gust")
+_CAMPAIGN_KEYS = ("mission", "controllers", "runs", "seed", "config", "name", "noise", "gust",
+                  "seeds", "plain_l1")
+#: How the runs' noise, gust and joint-motion seeds are chosen (module docstring).
+SEED_MODES = ("drawn", "index")
 _DIST_KEYS = {"uniform": ("low", "high"), "normal": ("sigma", "low", "high"),
               "choice": ("values",)}
 _SEEDS = ("noise_seed", "gust_seed", "joint_seed")
@@ -177,6 +186,8 @@ class Campaign:
     noise: bool = True
     gust: str = "light"
     mission_table: dict | None = field(default=None, repr=False)
+    seeds: str = "drawn"
+    plain_l1: bool = False
     source: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -192,7 +203,10 @@ class Campaign:
         if not (isinstance(index, int | np.integer) and 0 <= index < self.runs):
             raise IndexError(f"run index {index!r}: allowed 0 … {self.runs - 1}")
         vals = {u.name: u.draw(_stream(self.seed, int(index), u.name)) for u in self.uncertain}
-        seeds = [int(_stream(self.seed, int(index), s).integers(2**31)) for s in _SEEDS]
+        if self.seeds == "index":
+            seeds = [int(index)] * len(_SEEDS)
+        else:
+            seeds = [int(_stream(self.seed, int(index), s).integers(2**31)) for s in _SEEDS]
         return RunDraw(int(index), vals, *seeds)
 
     def params_for(self, run: RunDraw) -> Params:
@@ -400,6 +414,12 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
     gust = camp.get("gust", "light")
     if gust not in GUST_VALUES:
         raise SpecError(f"campaign.gust = {gust!r}: allowed {list(GUST_VALUES)}")
+    plain = camp.get("plain_l1", False)
+    if not isinstance(plain, bool):
+        raise SpecError(f"campaign.plain_l1 = {plain!r}: true or false")
+    seeds = camp.get("seeds", "drawn")
+    if seeds not in SEED_MODES:
+        raise SpecError(f"campaign.seeds = {seeds!r}: allowed {list(SEED_MODES)}")
     table = None
     if mission == "user":
         from tandemarm.sim.missions import MissionError, check_mission
@@ -411,7 +431,8 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
             raise SpecError(str(err)) from None
     return Campaign(mission=mission, controllers=tuple(ctrl), runs=runs, seed=seed,
                     uncertain=items, nominal=nominal, name=name, config=config,
-                    noise=noise, gust=gust, mission_table=table,
+                    noise=noise, gust=gust, mission_table=table, seeds=seeds,
+                    plain_l1=plain,
                     source={k: raw[k] for k in raw})
 
 

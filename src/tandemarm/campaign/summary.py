@@ -440,6 +440,11 @@ def _tables(loaded: _Loaded, n_boot: int, seed: int) -> dict[str, Any]:
     missing = [m.name for m in mission_metrics(mission) if m.name not in rows]
     if missing:
         notes.append(f"metric column(s) not in the rows, left out: {', '.join(missing)}")
+    zero = [m.name for m in metrics if m.name != PRIMARY.get(mission)
+            and np.all(np.nan_to_num(np.asarray(rows[m.name], dtype=float)[error == ""]) == 0)]
+    if zero:  # e.g. the gust across the heading in calm air: nothing to compare
+        notes.append(f"zero in every flown run, left out: {', '.join(zero)}")
+        metrics = [m for m in metrics if m.name not in zero]
     primary = PRIMARY.get(mission)
 
     per: dict[str, Any] = {}
@@ -654,8 +659,9 @@ def _plot_distributions(rows: Mapping[str, np.ndarray], t: Mapping[str, Any], pa
                 ax.scatter(xj[~lo], d[~lo], s=6, alpha=0.45, color="C0", lw=0,
                            rasterized=True)
                 if lo.any():
+                    first = not ax.get_legend_handles_labels()[0]
                     ax.scatter(xj[lo], d[lo], s=14, marker="x", color="C3", lw=0.8,
-                               label="lost control")
+                               label="lost control" if first else None)
             scale, thresh = _scale(data)
             if scale == "symlog":
                 ax.set_yscale("symlog", linthresh=thresh)
@@ -666,8 +672,9 @@ def _plot_distributions(rows: Mapping[str, np.ndarray], t: Mapping[str, Any], pa
                     transform=ax.transAxes, color="0.4")
         ax.set_xticks(range(len(cs)), labels)
         ax.set_xlim(-0.6, len(cs) - 0.4)
-        ax.set_title(f"{name}" + (" (primary)" if name == t["primary"] else ""), fontsize=9)
-        ax.set_ylabel(f"{m['text']} ({m['unit']})", fontsize=8)
+        ax.set_title(f"{m['text']}" + (" (primary)" if name == t["primary"] else ""),
+                     fontsize=9, wrap=True)
+        ax.set_ylabel(f"{name} ({m['unit']})", fontsize=8)
         ax.tick_params(labelsize=8)
         ax.grid(alpha=0.3, axis="y")
         if any(lo.any() for lo in lost_d):
