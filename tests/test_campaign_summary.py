@@ -315,3 +315,16 @@ def test_a_metric_zero_in_every_run_is_left_out_and_said(tmp_path):
     t = summarize(_campaign(tmp_path / "c", rows, runs=20), figures=False).tables
     assert "gust_side_max_m_s" not in t["metrics"] and "sat_vane_s" in t["metrics"]
     assert any("gust_side_max_m_s" in n for n in t["notes"])
+
+
+def test_brief_table_quotes_the_summary(tmp_path):
+    from tandemarm.campaign.summary import SummaryError, brief_table
+
+    rows = _cat(_rows("bc", 30, 1), _rows("ac", 30, 2))
+    t = summarize(_campaign(tmp_path / "c", rows, runs=30), figures=False).tables
+    lines = brief_table(t, ["rmse_y_m", "rmse_x_m"])
+    assert len(lines) == 4 and lines[2].startswith("| bc | 30 | 0 (0 %) |")
+    med = t["controllers"]["ac"]["metrics"]["rmse_x_m"]["median"]["value"]
+    assert f"{med:.4g} [" in lines[3]
+    with pytest.raises(SummaryError, match="ee_max_m: not a metric"):
+        brief_table(t, ["ee_max_m"])

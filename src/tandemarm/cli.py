@@ -239,6 +239,12 @@ def _cmd_campaign_summarize(args: argparse.Namespace) -> int:
     from tandemarm.campaign.summary import summarize  # lazy: matplotlib, SciPy's stats
 
     res = summarize(args.dir, figures=not args.no_figures)
+    if args.brief is not None:
+        from tandemarm.campaign.summary import brief_table
+
+        names = [n.strip() for n in args.brief.split(",") if n.strip()] or None
+        print("\n".join(brief_table(res.tables, names)), flush=True)
+        return status.OK
     print(res.text, flush=True)
     for f in res.figures:
         print(f"wrote {f}", flush=True)
@@ -415,6 +421,10 @@ def _parser() -> argparse.ArgumentParser:
     q = csub.add_parser("summarize", help="tables and figures of a campaign directory")
     q.add_argument("dir", help="campaign directory (what `campaign run` wrote)")
     q.add_argument("--no-figures", action="store_true", help="tables only")
+    q.add_argument("--brief", nargs="?", const="", default=None, metavar="METRICS",
+                   help="print only a compact table: loss rate and, per metric "
+                        "(comma-separated; default the mission's primary), the median with "
+                        "its 95 %% interval and the worst run")
     q.set_defaults(fn=_cmd_campaign_summarize)
     return ap
 

@@ -54,8 +54,8 @@ import numpy as np
 from tandemarm.campaign.schema import METRICS, PRIMARY, Metric, draw_column
 from tandemarm.files import new_figure, save_figure, write_json, write_text
 
-__all__ = ["CONFIDENCE", "MIN_SENSITIVITY_ROWS", "Summary", "SummaryError", "load_rows",
-           "mission_metrics", "summarize"]
+__all__ = ["CONFIDENCE", "MIN_SENSITIVITY_ROWS", "Summary", "SummaryError", "brief_table",
+           "load_rows", "mission_metrics", "summarize"]
 
 #: Level of every interval of the summary (percentile bootstrap).
 CONFIDENCE = 0.95
@@ -512,6 +512,29 @@ def _tables(loaded: _Loaded, n_boot: int, seed: int) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------------------
 # text
+
+
+def brief_table(tables: Mapping[str, Any], names: list[str] | None = None) -> list[str]:
+    """A compact Markdown table of a summary (``Summary.tables``): per controller the loss
+    rate and, per metric of ``names`` (default the primary), the median [95 % CI] and the
+    worst run (``tandemarm campaign summarize DIR --brief NAMES``; docs/simulation.md quotes
+    these)."""
+    names = list(names or [tables["primary"]])
+    bad = [n for n in names if n not in tables["metrics"]]
+    if bad:
+        raise SummaryError(f"--brief {','.join(bad)}: not a metric of this summary; allowed "
+                           f"{', '.join(tables['metrics'])}")
+    first = tables["controllers"][tables["controllers_order"][0]]["metrics"]
+    head = ["controller", "runs", "lost control"] + [
+        f"{first[n]['text']} [{first[n]['unit']}]: median [95 % CI]; worst" for n in names]
+    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for c in tables["controllers_order"]:
+        ct = tables["controllers"][c]
+        cells = [c, str(ct["flown"]), f"{ct['lost']} ({100 * ct['loss_rate']['value']:.0f} %)"]
+        cells += [f"{_ci(ct['metrics'][n]['median'])}; {_f(ct['metrics'][n]['max']['value'])}"
+                  for n in names]
+        out.append("| " + " | ".join(cells) + " |")
+    return out
 
 
 def _f(v: float) -> str:
