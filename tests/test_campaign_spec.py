@@ -166,3 +166,17 @@ def test_spec_file_and_digest(tmp_path, campaign):
         load_campaign(f)
     with pytest.raises(SpecError, match="campaign file not found"):
         load_campaign(tmp_path / "none.toml")
+
+
+def test_digest_follows_the_vehicle_file(tmp_path):
+    """The same specification over an edited parameter file is another campaign (its
+    directory must not mix the two vehicles' runs)."""
+    veh = tmp_path / "veh.toml"
+    veh.write_text("[vehicle]\nmass = 4.6\n")
+    spec = tmp_path / "c.toml"
+    spec.write_text('[campaign]\nmission = "2"\ncontrollers = ["bc"]\nruns = 3\n'
+                    'config = "veh.toml"\n')
+    a = load_campaign(spec).digest
+    assert load_campaign(spec).digest == a
+    veh.write_text("[vehicle]\nmass = 4.7\n")
+    assert load_campaign(spec).digest != a

@@ -192,9 +192,14 @@ class Campaign:
 
     @property
     def digest(self) -> str:
-        """SHA-256 of the specification as read (canonical JSON): two directories of one
-        campaign hold the same digest; a changed specification has another."""
-        text = json.dumps(self.source, sort_keys=True, separators=(",", ":"), default=str)
+        """SHA-256 of the specification as read and of the nominal vehicle's parameters
+        (canonical JSON): two directories of one campaign hold the same digest; a changed
+        specification has another, and so has the same specification over an edited
+        ``campaign.config`` file (or changed default parameters)."""
+        from tandemarm.params import to_dict
+
+        text = json.dumps({"spec": self.source, "nominal": to_dict(self.nominal)},
+                          sort_keys=True, separators=(",", ":"), default=str)
         return hashlib.sha256(text.encode()).hexdigest()
 
     def draw(self, index: int) -> RunDraw:
