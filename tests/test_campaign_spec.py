@@ -180,3 +180,42 @@ def test_digest_follows_the_vehicle_file(tmp_path):
     assert load_campaign(spec).digest == a
     veh.write_text("[vehicle]\nmass = 4.7\n")
     assert load_campaign(spec).digest != a
+
+
+def _grid(**camp):
+    box = {"dist": "choice", "relative": True}
+    return {"campaign": {"mission": "2", "controllers": ["wbc"], "design": "grid", **camp},
+            "uncertain": {"vehicle.mass": {**box, "values": [-0.1, 0.1]},
+                          "duct.k_t": {**box, "values": [-0.2, 0.0, 0.2]}}}
+
+
+def test_grid_flies_every_combination_once():
+    """design = "grid": the full factorial (itertools.product over the sorted names)."""
+    import itertools
+
+    c = parse_campaign(_grid(seeds="fixed", first_seed=4))
+    assert c.runs == 6
+    got = [(d.values["duct.k_t"], d.values["vehicle.mass"]) for d in map(c.draw, range(6))]
+    assert got == list(itertools.product([-0.2, 0.0, 0.2], [-0.1, 0.1]))
+    assert {c.draw(i).noise_seed for i in range(6)} == {4}  # one seed for every corner
+    ix = parse_campaign(_grid(seeds="index", first_seed=10))
+    assert [ix.draw(i).joint_seed for i in range(6)] == list(range(10, 16))
+
+
+@pytest.mark.parametrize(("change", "match"), [
+    ({"runs": 5}, "a grid of these choices has 6 combinations"),
+    ({"first_seed": 2}, "first_seed goes with seeds"),
+    ({"first_seed": -1, "seeds": "index"}, "first_seed = -1"),
+    ({"design": "lhs"}, r"campaign.design = 'lhs': allowed \['random', 'grid'\]"),
+])
+def test_grid_and_seed_options_refused(change, match):
+    with pytest.raises(SpecError, match=match):
+        parse_campaign(_grid(**change))
+
+
+def test_grid_needs_choices():
+    raw = _grid()
+    raw["uncertain"]["vehicle.mass"] = {"dist": "uniform", "relative": True, "low": -0.1,
+                                        "high": 0.1}
+    with pytest.raises(SpecError, match=r"must be dist = \"choice\" \(not: \['vehicle.mass'\]"):
+        parse_campaign(raw)

@@ -16,6 +16,9 @@ The specification is a TOML file::
     noise = true                    # sensor noise (params.sensor), default on
     gust = "light"                  # Dryden severity of scenario 3.3's wind (default light)
     seeds = "drawn"                 # per-run seeds drawn (default) or "index": run i, seed i
+    first_seed = 0                  # seeds = "index": run i flies seed first_seed + i;
+                                    # seeds = "fixed": every run flies seed first_seed
+    design = "random"               # or "grid": every combination of the choices, once
     plain_l1 = false                # the AC's L1 predictor as printed (tandemarm scenario
                                     # --plain-l1; default: actuator-aware)
 
@@ -117,9 +120,12 @@ GUST_VALUES = ("none", *SEVERITIES)
 
 _TOP = ("campaign", "uncertain", "mission")
 _CAMPAIGN_KEYS = ("mission", "controllers", "runs", "seed", "config", "name", "noise", "gust",
-                  "seeds", "plain_l1")
+                  "seeds", "plain_l1", "first_seed", "design")
+#: How the runs' draws are made: independent random draws, or every combination of the
+#: choices once (a full factorial, e.g. the corners of a box of model errors).
+DESIGNS = ("random", "grid")
 #: How the runs' noise, gust and joint-motion seeds are chosen (module docstring).
-SEED_MODES = ("drawn", "index")
+SEED_MODES = ("drawn", "index", "fixed")
 _DIST_KEYS = {"uniform": ("low", "high"), "normal": ("sigma", "low", "high"),
               "choice": ("values",)}
 _SEEDS = ("noise_seed", "gust_seed", "joint_seed")
@@ -188,6 +194,8 @@ class Campaign:
     mission_table: dict | None = field(default=None, repr=False)
     seeds: str = "drawn"
     plain_l1: bool = False
+    first_seed: int = 0
+    design: str = "random"
     source: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -207,9 +215,17 @@ class Campaign:
         ``index`` alone (module docstring)."""
         if not (isinstance(index, int | np.integer) and 0 <= index < self.runs):
             raise IndexError(f"run index {index!r}: allowed 0 … {self.runs - 1}")
-        vals = {u.name: u.draw(_stream(self.seed, int(index), u.name)) for u in self.uncertain}
-        if self.seeds == "index":
-            seeds = [int(index)] * len(_SEEDS)
+        if self.design == "grid":  # combination `index` of the choices, the last fastest
+            vals, rest = {}, int(index)
+            for u in reversed(self.uncertain):
+                rest, k = divmod(rest, len(u.values))
+                vals[u.name] = u.values[k]
+            vals = {u.name: vals[u.name] for u in self.uncertain}
+        else:
+            vals = {u.name: u.draw(_stream(self.seed, int(index), u.name))
+                    for u in self.uncertain}
+        if self.seeds in ("index", "fixed"):
+            seeds = [self.first_seed + (int(index) if self.seeds == "index" else 0)] * len(_SEEDS)
         else:
             seeds = [int(_stream(self.seed, int(index), s).integers(2**31)) for s in _SEEDS]
         return RunDraw(int(index), vals, *seeds)
@@ -393,7 +409,25 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
         raise SpecError(f"campaign.controllers = {ctrl!r}: a non-empty list of {list(known)}")
     if len(set(ctrl)) != len(ctrl):
         raise SpecError(f"campaign.controllers = {ctrl!r}: each controller once")
+    design = camp.get("design", "random")
+    if design not in DESIGNS:
+        raise SpecError(f"campaign.design = {design!r}: allowed {list(DESIGNS)}")
     runs = camp.get("runs")
+    if design == "grid":
+        unc_raw = raw.get("uncertain", {})
+        not_choice = sorted(k for k, v in (unc_raw.items() if isinstance(unc_raw, Mapping)
+                                           else ()) if not (isinstance(v, Mapping)
+                                                            and v.get("dist") == "choice"))
+        if not_choice or not unc_raw:
+            raise SpecError(f"campaign.design = \"grid\" flies every combination of choices: "
+                            f"every uncertain quantity must be dist = \"choice\" (not: "
+                            f"{not_choice or 'none given'})")
+        n_grid = math.prod(len(v.get("values") or [None]) for v in unc_raw.values())
+        if runs is None:
+            runs = n_grid
+        elif runs != n_grid:
+            raise SpecError(f"campaign.runs = {runs!r}: a grid of these choices has {n_grid} "
+                            "combinations (leave runs out, or give that number)")
     if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= MAX_RUNS:
         raise SpecError(f"campaign.runs = {runs!r}: an integer in [1, {MAX_RUNS}]")
     seed = camp.get("seed", 0)
@@ -425,6 +459,12 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
     seeds = camp.get("seeds", "drawn")
     if seeds not in SEED_MODES:
         raise SpecError(f"campaign.seeds = {seeds!r}: allowed {list(SEED_MODES)}")
+    first = camp.get("first_seed", 0)
+    if isinstance(first, bool) or not isinstance(first, int) or first < 0:
+        raise SpecError(f"campaign.first_seed = {first!r}: a non-negative integer")
+    if first and seeds == "drawn":
+        raise SpecError("campaign.first_seed goes with seeds = \"index\" (run i flies seed "
+                        "first_seed + i) or \"fixed\" (every run flies seed first_seed)")
     table = None
     if mission == "user":
         from tandemarm.sim.missions import MissionError, check_mission
@@ -437,7 +477,7 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
     return Campaign(mission=mission, controllers=tuple(ctrl), runs=runs, seed=seed,
                     uncertain=items, nominal=nominal, name=name, config=config,
                     noise=noise, gust=gust, mission_table=table, seeds=seeds,
-                    plain_l1=plain,
+                    plain_l1=plain, first_seed=first, design=design,
                     source={k: raw[k] for k in raw})
 
 
