@@ -212,3 +212,37 @@ def test_index_seeds_fly_what_tandemarm_scenario_flies(tmp_path):
         assert r["ee_rms_m"] == pytest.approx(ref["ee_error"]["rms_norm_m"], rel=1e-9)
         assert r["rmse_y_m"] == pytest.approx(ref["rmse"]["y"], rel=1e-9)
     assert rows[0]["ee_max_m"] != rows[1]["ee_max_m"]  # the seeds differ
+
+
+def test_ctrl_c_on_a_cluster_then_resume(spec, reference, tmp_path):
+    """Ctrl-C (SIGINT) while a local cluster flies: exit status 130, the finished batches
+    kept, no worker process left; started again it completes with the same rows."""
+    psutil = pytest.importorskip("psutil")  # a dependency of distributed
+    d = tmp_path / "c"
+    cmd = [sys.executable, "-m", "tandemarm.cli", "campaign", "run", str(spec), "--out",
+           str(d), "--workers", "2", "--batch", str(BATCH)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        t0 = time.monotonic()
+        while not any((d / "parts").glob("*.parquet")):
+            assert proc.poll() is None, proc.stdout.read()
+            assert time.monotonic() - t0 < 400, "no batch finished in 400 s"
+            time.sleep(0.01)
+        kids = psutil.Process(proc.pid).children(recursive=True)
+        assert kids  # the cluster's processes
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    if (d / "runs.parquet").exists():
+        pytest.skip("the campaign finished before the interrupt reached it")
+    assert proc.returncode == status.INTERRUPTED, out
+    assert "interrupted" in out
+    _, alive = psutil.wait_procs(kids, timeout=30)
+    assert not alive, f"processes left after Ctrl-C: {[p.cmdline()[:3] for p in alive]}"
+    done = len(list((d / "parts").glob("*.parquet")))
+    assert 1 <= done < 3
+    res = subprocess.run([*cmd[:-4], "--workers", "0", "--batch", str(BATCH)],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == status.OK, res.stderr
+    _same(_rows(d), reference[1])

@@ -55,6 +55,7 @@ from tandemarm import stages
 from tandemarm.control.composite import CompositeDesign, retune_for_l1
 from tandemarm.control.wbc import design_wbc
 from tandemarm.files import write_json
+from tandemarm.interrupt import deferred_sigint
 from tandemarm.params import load_params, to_dict
 from tandemarm.sim.controllers import names as controller_names
 from tandemarm.sim.metrics import describe_lost, lost_runs
@@ -395,21 +396,23 @@ def _parallel(config, out: Path, jobs: int, times: dict, failed: dict, results: 
         futs: dict[Future, str] = {ex.submit(_in_worker, n, config, str(out)): n
                                    for n in _PARALLEL_ORDER}
         pending = set(futs)
-        while pending:
-            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            for name in _PARALLEL_ORDER:
-                show(name)
-            for fut in done:
-                name = futs[fut]
-                show(name, final=True)
-                err = fut.exception()
-                if err is None:
-                    results[name], times[name] = fut.result()
-                    print(f"[{name:<{width}}] done in {times[name]:.1f} s", flush=True)
-                else:
-                    failed[name] = f"{type(err).__name__}: {err}"
-                if name == "design-ours":
-                    queue.put(results.get(name))  # the design's path, or None: it failed
+        with deferred_sigint() as check:  # Ctrl-C raises here, never inside wait()
+            while pending:
+                check()
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                for name in _PARALLEL_ORDER:
+                    show(name)
+                for fut in done:
+                    name = futs[fut]
+                    show(name, final=True)
+                    err = fut.exception()
+                    if err is None:
+                        results[name], times[name] = fut.result()
+                        print(f"[{name:<{width}}] done in {times[name]:.1f} s", flush=True)
+                    else:
+                        failed[name] = f"{type(err).__name__}: {err}"
+                    if name == "design-ours":
+                        queue.put(results.get(name))  # the design's path, or None: it failed
     except BaseException:  # Ctrl-C (or any error here): nothing may run on after us
         _stop_workers(ex)
         raise
