@@ -156,19 +156,27 @@ def test_a_running_scheduler_gives_identical_rows(spec, reference, tmp_path):
             p.wait(30)
 
 
+def _until_a_part(cmd: list[str], d: Path) -> subprocess.Popen:
+    """``cmd`` started, returned once its first batch's part is on disk."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    t0 = time.monotonic()
+    while not any((d / "parts").glob("*.parquet")):
+        if proc.poll() is not None or time.monotonic() - t0 > 400:
+            proc.kill()
+            raise AssertionError(f"no batch finished (exit {proc.poll()}): "
+                                 f"{proc.communicate()[0]}")
+        time.sleep(0.01)
+    return proc
+
+
 def test_sigkill_midway_then_resume(spec, reference, tmp_path):
     """Killed (SIGKILL) after its first batch is written and before the last, the campaign
     started again flies only what is missing: every run once, the same rows."""
     d = tmp_path / "c"
     cmd = [sys.executable, "-m", "tandemarm.cli", "campaign", "run", str(spec), "--out",
            str(d), "--workers", "0", "--batch", str(BATCH)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = _until_a_part(cmd, d)
     try:
-        t0 = time.monotonic()
-        while not any((d / "parts").glob("*.parquet")):
-            assert proc.poll() is None, proc.stdout.read()
-            assert time.monotonic() - t0 < 400, "no batch finished in 400 s"
-            time.sleep(0.01)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(30)
     finally:
@@ -221,13 +229,8 @@ def test_ctrl_c_on_a_cluster_then_resume(spec, reference, tmp_path):
     d = tmp_path / "c"
     cmd = [sys.executable, "-m", "tandemarm.cli", "campaign", "run", str(spec), "--out",
            str(d), "--workers", "2", "--batch", str(BATCH)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = _until_a_part(cmd, d)
     try:
-        t0 = time.monotonic()
-        while not any((d / "parts").glob("*.parquet")):
-            assert proc.poll() is None, proc.stdout.read()
-            assert time.monotonic() - t0 < 400, "no batch finished in 400 s"
-            time.sleep(0.01)
         kids = psutil.Process(proc.pid).children(recursive=True)
         assert kids  # the cluster's processes
         proc.send_signal(signal.SIGINT)

@@ -366,6 +366,22 @@ def _check_range(u: Uncertain, nominal: Params) -> None:
                             f" makes an invalid vehicle: {err}") from None
 
 
+def _flag(camp: Mapping[str, Any], key: str, default: bool) -> bool:
+    v = camp.get(key, default)
+    if not isinstance(v, bool):
+        raise SpecError(f"campaign.{key} = {v!r}: true or false")
+    return v
+
+
+def _one_of(camp: Mapping[str, Any], key: str, allowed: tuple[str, ...],
+            default: str | None = None) -> str:
+    """``campaign.key`` among ``allowed`` (absent: ``default``, else the first allowed)."""
+    v = camp.get(key, allowed[0] if default is None else default)
+    if v not in allowed:
+        raise SpecError(f"campaign.{key} = {v!r}: allowed {list(allowed)}")
+    return v
+
+
 def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Campaign:
     """Check a specification already read from TOML (module docstring for the rules).
 
@@ -409,9 +425,7 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
         raise SpecError(f"campaign.controllers = {ctrl!r}: a non-empty list of {list(known)}")
     if len(set(ctrl)) != len(ctrl):
         raise SpecError(f"campaign.controllers = {ctrl!r}: each controller once")
-    design = camp.get("design", "random")
-    if design not in DESIGNS:
-        raise SpecError(f"campaign.design = {design!r}: allowed {list(DESIGNS)}")
+    design = _one_of(camp, "design", DESIGNS)
     runs = camp.get("runs")
     if design == "grid":
         unc_raw = raw.get("uncertain", {})
@@ -447,18 +461,10 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
     name = camp.get("name", "")
     if not isinstance(name, str):
         raise SpecError(f"campaign.name = {name!r}: a string")
-    noise = camp.get("noise", True)
-    if not isinstance(noise, bool):
-        raise SpecError(f"campaign.noise = {noise!r}: true or false")
-    gust = camp.get("gust", "light")
-    if gust not in GUST_VALUES:
-        raise SpecError(f"campaign.gust = {gust!r}: allowed {list(GUST_VALUES)}")
-    plain = camp.get("plain_l1", False)
-    if not isinstance(plain, bool):
-        raise SpecError(f"campaign.plain_l1 = {plain!r}: true or false")
-    seeds = camp.get("seeds", "drawn")
-    if seeds not in SEED_MODES:
-        raise SpecError(f"campaign.seeds = {seeds!r}: allowed {list(SEED_MODES)}")
+    noise = _flag(camp, "noise", True)
+    gust = _one_of(camp, "gust", GUST_VALUES, "light")
+    plain = _flag(camp, "plain_l1", False)
+    seeds = _one_of(camp, "seeds", SEED_MODES)
     first = camp.get("first_seed", 0)
     if isinstance(first, bool) or not isinstance(first, int) or first < 0:
         raise SpecError(f"campaign.first_seed = {first!r}: a non-negative integer")
