@@ -222,12 +222,16 @@ def test_index_seeds_fly_what_tandemarm_scenario_flies(tmp_path):
     assert rows[0]["ee_max_m"] != rows[1]["ee_max_m"]  # the seeds differ
 
 
-def test_ctrl_c_on_a_cluster_then_resume(spec, reference, tmp_path):
+def test_ctrl_c_on_a_cluster_then_resume(reference, tmp_path):
     """Ctrl-C (SIGINT) while a local cluster flies: exit status 130, the finished batches
-    kept, no worker process left; started again it completes with the same rows."""
+    kept, no worker process left; started again it completes, and its runs are the
+    uninterrupted campaign's (10 runs here, 5 batches, so the interrupt lands mid-way; a run's
+    draw does not depend on the number of runs, so runs 0-5 are the reference's)."""
     psutil = pytest.importorskip("psutil")  # a dependency of distributed
+    spec10 = tmp_path / "camp10.toml"
+    spec10.write_text(SPEC.replace("runs = 6", "runs = 10"), encoding="utf-8")
     d = tmp_path / "c"
-    cmd = [sys.executable, "-m", "tandemarm.cli", "campaign", "run", str(spec), "--out",
+    cmd = [sys.executable, "-m", "tandemarm.cli", "campaign", "run", str(spec10), "--out",
            str(d), "--workers", "2", "--batch", str(BATCH)]
     proc = _until_a_part(cmd, d)
     try:
@@ -237,15 +241,17 @@ def test_ctrl_c_on_a_cluster_then_resume(spec, reference, tmp_path):
         out, _ = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    if (d / "runs.parquet").exists():
-        pytest.skip("the campaign finished before the interrupt reached it")
     assert proc.returncode == status.INTERRUPTED, out
-    assert "interrupted" in out
+    assert "interrupted" in out and not (d / "runs.parquet").exists()
     _, alive = psutil.wait_procs(kids, timeout=30)
     assert not alive, f"processes left after Ctrl-C: {[p.cmdline()[:3] for p in alive]}"
     done = len(list((d / "parts").glob("*.parquet")))
-    assert 1 <= done < 3
+    assert 1 <= done < 5
     res = subprocess.run([*cmd[:-4], "--workers", "0", "--batch", str(BATCH)],
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == status.OK, res.stderr
-    _same(_rows(d), reference[1])
+    assert f"{2 * done} of 10 done" in res.stdout
+    rows = _rows(d)
+    assert [r["index"] for r in rows] == list(range(10))
+    drop = lambda rs: [{k: v for k, v in r.items() if k != "traj_file"} for r in rs]  # noqa: E731
+    _same(drop(rows[:6]), drop(reference[1]))  # the worst runs kept differ over 10 runs
