@@ -222,6 +222,7 @@ def _cmd_targets(args: argparse.Namespace) -> int:
 
 def _cmd_campaign_run(args: argparse.Namespace) -> int:
     from tandemarm.campaign.runner import run_campaign  # lazy: Dask, only for campaigns
+    from tandemarm.campaign.schema import BATCH_SIZE
     from tandemarm.campaign.spec import load_campaign
 
     campaign = load_campaign(args.spec)
@@ -229,7 +230,8 @@ def _cmd_campaign_run(args: argparse.Namespace) -> int:
     out = args.out or str(Path("out") / f"campaign-{Path(args.spec).stem}")
     workers = min(os.cpu_count() or 1, 4) if args.workers is None else args.workers
     res = run_campaign(campaign, out, workers=workers, scheduler=args.scheduler,
-                       batch_size=args.batch, progress=lambda s: print(s, flush=True))
+                       batch_size=args.batch or BATCH_SIZE,
+                       progress=lambda s: print(s, flush=True))
     if res.complete:
         print(f"summarize it: tandemarm campaign summarize {out}", flush=True)
     return status.OK
@@ -257,8 +259,9 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return reproduce(args.config, args.out, jobs=args.jobs)
 
 
-def _seed_arg(text: str) -> int:
-    """``--seed``: a non-negative integer (NumPy's generators refuse negative seeds)."""
+def _non_negative_int(text: str) -> int:
+    """A non-negative integer (``--seed``: NumPy's generators refuse negative seeds;
+    ``--workers``)."""
     try:
         v = int(text)
     except ValueError:
@@ -276,17 +279,6 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be 1 or more, got {v}")
-    return v
-
-
-def _count(text: str) -> int:
-    """A non-negative integer (``--workers``)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a non-negative integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{v}: must be 0 or more")
     return v
 
 
@@ -339,7 +331,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="plant: eq. (19) as printed, our hover Jacobian, or ours calibrated")
     p.add_argument("--config", help="TOML parameter file (for --model ours/calibrated)")
     p.add_argument("--starts", type=_positive_int, default=10, help="optimizer starts (default 10)")
-    p.add_argument("--seed", type=_seed_arg, default=0)
+    p.add_argument("--seed", type=_non_negative_int, default=0)
     p.add_argument("--out", default="out/controller.json", type=_out_file,
                    help="controller file to write")
     p.set_defaults(fn=_cmd_design)
@@ -362,7 +354,8 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("identify", help="closed-loop frequency-domain identification of the "
                                         "hover model on simulated flight tests (eqs 18-20)")
     p.add_argument("--config", help="TOML parameter file (merged over the defaults)")
-    p.add_argument("--seed", type=_seed_arg, default=0, help="sensor-noise seed (default 0)")
+    p.add_argument("--seed", type=_non_negative_int, default=0,
+                   help="sensor-noise seed (default 0)")
     p.add_argument("--out", default="out/identify", type=_out_dir,
                    help="output directory (default: out/identify)")
     p.set_defaults(fn=_cmd_identify)
@@ -376,7 +369,8 @@ def _parser() -> argparse.ArgumentParser:
                         "controller); both = bc,ac; all (default)")
     p.add_argument("--gains", choices=("ours", "paper"), default="ours",
                    help="gains designed on our model (default) or the printed ones (eq. 28)")
-    p.add_argument("--seed", type=_seed_arg, default=0, help="seed of random motions, gusts, noise")
+    p.add_argument("--seed", type=_non_negative_int, default=0,
+                   help="seed of random motions, gusts, noise")
     p.add_argument("--noise", action="store_true", help="add sensor noise (params.sensor)")
     p.add_argument("--delay", action="store_true",
                    help="add the sensor latency params.sensor.delay")
@@ -408,15 +402,16 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--out", type=_out_dir, default=None,
                    help="campaign directory (default out/campaign-<spec name>); an existing "
                         "one of the same specification is resumed")
-    q.add_argument("--workers", type=_count, default=None,
+    q.add_argument("--workers", type=_non_negative_int, default=None,
                    help="worker processes of the local Dask cluster (default: one per core, "
                         "at most 4: each compiles the loop and holds 1-3 GB; 0: fly in this "
                         "process)")
     q.add_argument("--scheduler", default=None,
                    help="address of a running Dask scheduler (tcp://HOST:PORT) instead of a "
                         "local cluster")
-    q.add_argument("--batch", type=_positive_int, default=16,
-                   help="runs per compiled batch (default 16)")
+    q.add_argument("--batch", type=_positive_int, default=None,
+                   help="runs per compiled batch (default: tandemarm.campaign.schema."
+                        "BATCH_SIZE)")
     q.set_defaults(fn=_cmd_campaign_run)
     q = csub.add_parser("summarize", help="tables and figures of a campaign directory")
     q.add_argument("dir", help="campaign directory (what `campaign run` wrote)")

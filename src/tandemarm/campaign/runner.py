@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from tandemarm.campaign.schema import KEEP_SAMPLE, KEEP_WORST, PRIMARY
+from tandemarm.campaign.schema import BATCH_SIZE, KEEP_SAMPLE, KEEP_WORST, PRIMARY
 from tandemarm.campaign.spec import Campaign
 
 __all__ = ["CampaignDirError", "CampaignResult", "read_rows", "run_campaign"]
@@ -46,8 +46,6 @@ MANIFEST = "campaign.json"
 PARTS = "parts"
 TRAJ = "traj"
 RUNS = "runs.parquet"
-#: Default runs per compiled batch: 16 runs a batch (issue 16's batched figure).
-BATCH_SIZE = 16
 
 
 class CampaignDirError(ValueError):

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["FLAGS", "KEEP_SAMPLE", "KEEP_WORST", "METRICS", "PRIMARY", "SEED_COLUMNS",
+__all__ = ["BATCH_SIZE", "FLAGS", "KEEP_SAMPLE", "KEEP_WORST", "METRICS", "PRIMARY", "SEED_COLUMNS",
            "Metric", "draw_column", "metric"]
 
 
@@ -82,6 +82,9 @@ PRIMARY = {"1": "rmse_x_m", "2": "rmse_y_m", "3.1": "ee_max_m", "3.2": "ee_max_m
 SEED_COLUMNS = ("noise_seed", "gust_seed", "joint_seed")
 #: Outcome columns of every row.
 FLAGS = ("lost", "lost_at_s", "diverged", "diverged_at_s", "error", "traj_file")
+
+#: Default runs per compiled batch (a resumed campaign keeps its directory's).
+BATCH_SIZE = 16
 
 #: Runs whose trajectories are kept regardless of their metrics: indices 0 … KEEP_SAMPLE − 1
 #: of each controller (a sample of ordinary runs).

@@ -55,6 +55,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from tandemarm.params import Params
+from tandemarm.sim.scenarios import (
+    EE_DWELL_S,
+    EE_MOVE_S,
+    STEP_T,
+    RunSpec,
+    Scenario,
+    smoothstep,
+)
 
 __all__ = ["MAX_DURATION", "MissionError", "build_mission", "check_mission"]
 
@@ -63,7 +71,8 @@ MAX_DURATION = 600.0
 _TOP = ("title", "duration", "start", "gust", "gripper", "vehicle", "grasp")
 _KEYS = {"gripper": ("at", "frame", "move", "dwell"), "vehicle": ("at", "t", "move"),
          "grasp": ("t", "mass")}
-_DEFAULT_MOVE, _DEFAULT_DWELL, _DEFAULT_START = 1.5, 3.0, 1.0  # s, scenario 3's timing
+# scenario 3's timing: the move, the dwell and the start of the first move
+_DEFAULT_MOVE, _DEFAULT_DWELL, _DEFAULT_START = EE_MOVE_S, EE_DWELL_S, STEP_T
 
 
 class MissionError(ValueError):
@@ -98,15 +107,6 @@ def _items(raw: Mapping[str, Any], key: str) -> list[Mapping[str, Any]]:
     return items
 
 
-def _smooth(t: np.ndarray, t0: float, T: float) -> tuple[np.ndarray, ...]:
-    """Quintic 0→1 over [t0, t0 + T]: value, first and second derivatives [1/s, 1/s²]."""
-    s = np.clip((t - t0) / T, 0.0, 1.0)
-    inside = (t > t0) & (t < t0 + T)
-    return (s**3 * (10 - 15 * s + 6 * s * s),
-            np.where(inside, 30 * s**2 * (1 - s) ** 2 / T, 0.0),
-            np.where(inside, 60 * s * (1 - s) * (1 - 2 * s) / T**2, 0.0))
-
-
 def _vehicle_path(raw: Mapping[str, Any], t: np.ndarray, duration: float) -> np.ndarray:
     """Vehicle reference (N, 9): position, velocity, acceleration [m, m/s, m/s²], NED."""
     out = np.zeros((t.size, 9))
@@ -124,7 +124,7 @@ def _vehicle_path(raw: Mapping[str, Any], t: np.ndarray, duration: float) -> np.
         if t0 + T > duration + 1e-9:
             raise MissionError(f"{where}: the move ends at {t0 + T:g} s, after the mission's "
                                f"duration {duration:g} s")
-        v, d, dd = _smooth(t, t0, T)
+        v, d, dd = smoothstep(t, t0, T)
         seg = t >= t0
         out[seg, 0:3] = prev + v[seg, None] * (at - prev)
         out[seg, 3:6] = d[seg, None] * (at - prev)
@@ -150,7 +150,6 @@ def build_mission(raw: Any, params: Params, *, ts: float = 0.01):
     """
     from tandemarm.control.arm import UnreachableError, inverse_kinematics
     from tandemarm.model.multibody import end_effector
-    from tandemarm.sim.scenarios import RunSpec, Scenario
 
     if not isinstance(raw, Mapping):
         raise MissionError("mission: a table ([mission]: duration, gripper, vehicle, grasp)")
@@ -196,7 +195,7 @@ def build_mission(raw: Any, params: Params, *, ts: float = 0.01):
             qk = inverse_kinematics(params.arm, at, prev)
         except UnreachableError as err:
             raise MissionError(f"{where}.at: {err}") from None
-        v, d, dd = _smooth(t, t0, T)
+        v, d, dd = smoothstep(t, t0, T)
         seg = t >= t0
         q[seg, 0:3] = prev + v[seg, None] * (qk - prev)
         q[seg, 3:6] = d[seg, None] * (qk - prev)

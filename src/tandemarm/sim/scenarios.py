@@ -86,6 +86,7 @@ __all__ = [
     "random_joint_motion",
     "run_scenarios",
     "scenario_signals",
+    "smoothstep",
 ]
 
 SCENARIOS = ("1", "2", "3.1", "3.2", "3.3", "4")
@@ -160,7 +161,7 @@ def _hold_arm(params: Params, n: int) -> np.ndarray:
     return q
 
 
-def _smoothstep(t: np.ndarray, t0: float, T: float) -> tuple[np.ndarray, ...]:
+def smoothstep(t: np.ndarray, t0: float, T: float) -> tuple[np.ndarray, ...]:
     """Quintic 0→1 over [t0, t0 + T]: value, first and second time derivatives."""
     s = np.clip((t - t0) / T, 0.0, 1.0)
     v = s**3 * (10 - 15 * s + 6 * s * s)
@@ -198,7 +199,7 @@ def random_joint_motion(params: Params, n: int, ts: float, seed: int,
     c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
     q0 = np.asarray(params.arm.q0)
     t = np.arange(n) * ts
-    w, wd, wdd = _smoothstep(t, 0.0, ramp_s)
+    w, wd, wdd = smoothstep(t, 0.0, ramp_s)
     out = np.zeros((n, 9))
     x = np.linalg.cholesky(P + 1e-18 * np.eye(3)) @ rng.standard_normal((3, 3))  # 3 joints
     for k in range(n):
@@ -234,7 +235,7 @@ def ee_path(params: Params, n: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
     q[:, :3] = q0
     t0 = STEP_T
     for a, b in itertools.pairwise(qs):
-        v, d, dd = _smoothstep(t, t0, EE_MOVE_S)
+        v, d, dd = smoothstep(t, t0, EE_MOVE_S)
         seg = t >= t0
         q[seg, 0:3] = a + v[seg, None] * (b - a)
         q[seg, 3:6] = d[seg, None] * (b - a)
@@ -278,7 +279,7 @@ def build_scenario(name: str, params: Params, *, ts: float = 0.01, seed: int = 0
         q0 = np.asarray(params.arm.q0, dtype=float)
         qh = inverse_kinematics(params.arm, np.asarray(EE_POINTS[0], float), q0)
         t = np.arange(n) * ts
-        v, vd, vdd = _smoothstep(t, PUSH_MOVE_T, EE_MOVE_S)  # from the rest posture
+        v, vd, vdd = smoothstep(t, PUSH_MOVE_T, EE_MOVE_S)  # from the rest posture
         q = np.concatenate([q0 + v[:, None] * (qh - q0), vd[:, None] * (qh - q0),
                             vdd[:, None] * (qh - q0)], axis=1)
         path = np.asarray(jax.vmap(lambda qq: end_effector(params.arm, qq))(
