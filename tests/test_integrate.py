@@ -180,3 +180,24 @@ def test_simulate_words_a_bad_start_as_such():
         simulate(P, x0, _inputs(), Env.calm(0.1), DT)
     with pytest.raises(ValueError, match="18 components"):
         simulate(P, x0[:12], _inputs(), Env.calm(0.1), DT)
+
+
+def test_rk4_step_is_the_classical_tableau_with_one_traced_evaluation():
+    """The looped stages give the inlined classical formula (written out here) on a
+    nonlinear ODE, and ``f`` is traced once per step, not four times (issue 16)."""
+    traces = []
+
+    def f(x, u):
+        traces.append(1)
+        return jnp.stack([x[1], -jnp.sin(x[0]) - 0.3 * x[1] + u])
+
+    x, u, h = jnp.array([1.2, -0.4]), jnp.asarray(0.7), 0.05
+    k1 = f(x, u)
+    k2 = f(x + 0.5 * h * k1, u)
+    k3 = f(x + 0.5 * h * k2, u)
+    k4 = f(x + h * k3, u)
+    ref = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    traces.clear()
+    got = jax.jit(lambda z: rk4_step(f, z, u, h))(x)
+    assert len(traces) == 1
+    np.testing.assert_allclose(np.asarray(got), np.asarray(ref), rtol=0, atol=1e-15)

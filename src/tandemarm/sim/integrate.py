@@ -19,8 +19,8 @@ from jax import Array
 from tandemarm.model.plant import STATE_NAMES, plant
 from tandemarm.sim.envelope import first_nonfinite
 
-__all__ = ["BAD_STATE", "PLANT_DT", "SimulationDiverged", "check_finite", "integrate", "rk4_step",
-           "simulate"]
+__all__ = ["BAD_STATE", "PLANT_DT", "RK4_A", "SimulationDiverged", "check_finite", "integrate",
+           "rk4_step", "simulate"]
 
 
 PLANT_DT = 0.005
@@ -48,13 +48,27 @@ class SimulationDiverged(RuntimeError):
                          f"beyond ±{BAD_STATE:g} in the next step); last good state: {listing}")
 
 
+#: The classical Runge–Kutta tableau: stage i is evaluated at x + RK4_A[i]·dt·k_{i-1}, and the
+#: step is x + dt·Σ RK4_B[i]·k_i (summed in the order k1 + 2k2 + 2k3 + k4, divided by 6).
+RK4_A = (0.0, 0.5, 0.5, 1.0)
+
+
 def rk4_step(f: Callable[[Array, Array], Array], x: Array, u: Array, dt: float) -> Array:
-    """One classical Runge–Kutta step of ẋ = f(x, u) with u held over the step."""
-    k1 = f(x, u)
-    k2 = f(x + 0.5 * dt * k1, u)
-    k3 = f(x + 0.5 * dt * k2, u)
-    k4 = f(x + dt * k3, u)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    """One classical Runge–Kutta step of ẋ = f(x, u) with u held over the step.
+
+    The four stages are one loop over a single traced evaluation of ``f`` (``lax.fori_loop``
+    with static bounds, so ``jvp``/``grad``/``vmap`` go through it), not four inlined copies of
+    it: the closed loop's program shrinks 3× and compiles 2–3.5× faster, and runs no slower
+    (docs/simulation.md, "Speed"). Stage 1 evaluates at x + 0·k = x exactly.
+    """
+    a = jnp.asarray(RK4_A, dtype=jnp.result_type(x, float)) * dt
+
+    def stage(i, ks):
+        k_prev = ks[jnp.maximum(i - 1, 0)]
+        return ks.at[i].set(f(x + a[i] * k_prev, u))
+
+    ks = jax.lax.fori_loop(0, 4, stage, jnp.zeros((4, *jnp.shape(x)), a.dtype))
+    return x + (dt / 6.0) * (ks[0] + 2.0 * ks[1] + 2.0 * ks[2] + ks[3])
 
 
 def _scan(f: Callable[[Array, Array], Array], x0: Array, us: Array, dt: float):
