@@ -213,11 +213,13 @@ def _solve_vanes(params: Params, wm: WrenchModel, win: VaneWindow, dp: Array, v_
     # negative slope will do, the clip holds δ there)
     slope0 = jnp.minimum((win.m_lo - win.m_hi) / jnp.maximum(win.hi - win.lo, 1e-9), -1e-6)
     d = jnp.clip((target - mx(0.0)) / slope0 if d0 is None else d0, win.lo, win.hi)
-    for _ in range(newton):
+    def newton_step(_, d):
         m, dm = jax.jvp(mx, (d,), (jnp.ones_like(d),))
         dm = jnp.minimum(dm, 0.2 * slope0)  # keep the step's sign (monotone branch)
-        d = jnp.clip(d - (m - target) / dm, win.lo, win.hi)
-    return d
+        return jnp.clip(d - (m - target) / dm, win.lo, win.hi)
+
+    # (one traced copy of the vanes' moment and its derivative, looped)
+    return jax.lax.fori_loop(0, newton, newton_step, d)
 
 
 def allocate(params: Params, wm: WrenchModel, Fz_req: Array, M_req: Array,

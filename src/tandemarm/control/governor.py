@@ -52,6 +52,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -135,11 +136,14 @@ def governor_step(params: Params, state: GovState, q0: Array, qref: Array, paylo
     cap = (jnp.abs(qref[3:6]) + v_catch) * ts
     lam_cap = jnp.min(jnp.where(jnp.abs(dq) > cap, cap / jnp.maximum(jnp.abs(dq), 1e-12),
                                 1.0))
-    lo, hi = jnp.asarray(0.0), lam_cap
-    for _ in range(BISECTIONS):
+    def bisect(_, bracket):
+        lo, hi = bracket
         mid = 0.5 * (lo + hi)
         good = ok(prev + mid * dq)
-        lo, hi = jnp.where(good, mid, lo), jnp.where(good, hi, mid)
+        return jnp.where(good, mid, lo), jnp.where(good, hi, mid)
+
+    # (one traced copy of the posture's moment, looped: not BISECTIONS inlined copies)
+    lo, _ = jax.lax.fori_loop(0, BISECTIONS, bisect, (jnp.asarray(0.0), lam_cap))
     lam = jnp.where(ok(prev + lam_cap * dq) | ~ok_prev, lam_cap, lo)
     g = prev + lam * dq
     dev = jnp.linalg.norm(g - q)

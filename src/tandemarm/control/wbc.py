@@ -681,8 +681,6 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     # (with ``arm_feedforward`` off the vehicle's model sees the arm at rest in its posture)
     nu_ff = jnp.concatenate([v_b, w, wp.arm_ff * qd])
     qdd_ff = wp.arm_ff * qdd_cmd
-    W1 = mb.rnea(m, q, nu_ff, jnp.concatenate([vdot_des, jnp.zeros(3), qdd_ff]), g_b,
-                 payload)
     # the moments are those of the acceleration the vehicle will have: in the body's x and
     # y it follows v̇_des only through its tilt, so there the measured acceleration of the
     # last sample stands in (docs/wbc.md: with v̇_des the arm hanging below is "accelerated"
@@ -692,8 +690,14 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     a_lat = lf * acc_f[0:2] + (1.0 - lf) * acc[0:2]
     vdot_exp = jnp.concatenate([wp.lat_share * a_lat + (1.0 - wp.lat_share) * jnp.clip(
         vdot_des[0:2], -g * jnp.tan(wp.pitch_max), g * jnp.tan(wp.pitch_max)), vdot_des[2:3]])
-    W1e = mb.rnea(m, q, nu_ff, jnp.concatenate([vdot_exp, jnp.zeros(3), qdd_ff]), g_b,
-                  payload)
+    # three whole-body RNEAs in one (vmapped: one traced copy, issue 16): the wrench of the
+    # desired acceleration, the same with the expected one, and the joint torques with the
+    # measured base acceleration (below)
+    W1, W1e, W_tau = jax.vmap(mb.rnea, in_axes=(None, 0, 0, 0, None, None))(
+        m, jnp.stack([q, q, q_m]), jnp.stack([nu_ff, nu_ff, nu]),
+        jnp.stack([jnp.concatenate([vdot_des, jnp.zeros(3), qdd_ff]),
+                   jnp.concatenate([vdot_exp, jnp.zeros(3), qdd_ff]),
+                   jnp.concatenate([acc_f, qdd_cmd])]), g_b, payload)
     # the thrust vector takes the observer's estimate through a second, slower low-pass
     # (τ_tilt): the tilt cannot follow faster, and the estimate's noise would reach the
     # attitude command unfiltered
@@ -758,8 +762,7 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     qdd_meas = (qd - state.qd_prev) / ts
     tj_raw = Mm_qq @ (qdd_meas - state.qdd_prev)
     tau_ext = jnp.where(started, state.tau_ext + wp.a_jdob * (tj_raw - state.tau_ext), 0.0)
-    tau_u = (mb.rnea(m, q_m, nu, jnp.concatenate([acc_f, qdd_cmd]), g_b, payload)[6:9]
-             - wp.joint_dob * tau_ext)
+    tau_u = W_tau[6:9] - wp.joint_dob * tau_ext
     tmax = m.joint.torque_max
     tau = jnp.clip(tau_u, -tmax, tmax)
     # what the servos will deliver (their torque–speed line) and the joint acceleration that
