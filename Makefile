@@ -3,7 +3,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: all setup test test-fast lint reproduce bench clean
+.PHONY: all setup test test-fast lint reproduce bench clean browser
 
 all: test
 
@@ -13,9 +13,20 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
-setup: $(STAMP)
+setup: $(STAMP) browser
 
-test: $(STAMP)
+# the browser test of the HTML report (tests/test_report_browser.py) needs Debian's chromium
+# and chromedriver: installed when missing (CI starts without them); where apt-get cannot
+# install them the test skips and says why
+browser:
+	@if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+	     chromium chromium-driver >/dev/null) \
+	  || echo "make browser: chromium and chromium-driver could not be installed;" \
+	          "tests/test_report_browser.py will be skipped"; \
+	fi
+
+test: $(STAMP) browser
 	$(BIN)/ruff check .
 	$(BIN)/pytest -q
 

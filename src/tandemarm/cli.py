@@ -4,8 +4,9 @@ This module parses arguments, calls the library and prints; the work is in
 :mod:`tandemarm.stages` (each stage to its files) and :mod:`tandemarm.reproduce` (the main
 job, every stage scheduled). Subcommands: ``trim``, ``linearize`` (hover Jacobians, eqs
 16–17), ``audit``, ``design``, ``design-wbc``, ``reproduce``, ``identify``, ``scenario``,
-``targets`` and ``campaign`` (``run``, ``summarize``: :mod:`tandemarm.campaign`); exit
-statuses are :mod:`tandemarm.status`'s.
+``targets``, ``campaign`` (``run``, ``summarize``: :mod:`tandemarm.campaign`) and
+``report`` (the HTML report of an output folder: :mod:`tandemarm.report`); exit statuses are
+:mod:`tandemarm.status`'s.
 """
 
 from __future__ import annotations
@@ -163,7 +164,29 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
                             progress=lambda s: print(f"  {s}", flush=True))
     print(f"simulated in {time.perf_counter() - t0:.1f} s; writing results", flush=True)
     stages.scenarios(results, out)
+    if args.report:
+        _write_report(out)
     return _lost_status("scenario", {n: r.metrics for n, r in results.items()})
+
+
+def _write_report(directory: Path) -> Path:
+    """``DIR/report.html`` (:func:`tandemarm.report.write_report`), its path printed."""
+    from tandemarm.report import write_report  # lazy: plotly, three.js
+
+    path = write_report(directory, say=lambda s: print(f"  {s}", flush=True))
+    print(f"report: {path}", flush=True)
+    return path
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from tandemarm.report import ReportError
+
+    try:
+        _write_report(Path(args.dir))
+    except ReportError as err:
+        print(f"tandemarm report: error: {err}", file=sys.stderr)
+        return status.BAD_INPUT
+    return status.OK
 
 
 def _lost_status(cmd: str, metrics: dict) -> int:
@@ -246,10 +269,12 @@ def _cmd_campaign_summarize(args: argparse.Namespace) -> int:
 
         names = [n.strip() for n in args.brief.split(",") if n.strip()] or None
         print("\n".join(brief_table(res.tables, names)), flush=True)
-        return status.OK
-    print(res.text, flush=True)
-    for f in res.figures:
-        print(f"wrote {f}", flush=True)
+    else:
+        print(res.text, flush=True)
+        for f in res.figures:
+            print(f"wrote {f}", flush=True)
+    if args.report:
+        _write_report(Path(args.dir))
     return status.OK
 
 
@@ -379,6 +404,8 @@ def _parser() -> argparse.ArgumentParser:
                         "clipping as a known input")
     p.add_argument("--gust", choices=("light", "moderate", "severe"), default="light",
                    help="Dryden severity in scenario 3.3 (default light)")
+    p.add_argument("--report", action="store_true",
+                   help="also write the HTML report OUT/report.html (tandemarm report)")
     _flight_options(p, "out/scenarios")
     p.set_defaults(fn=_cmd_scenario)
     p = sub.add_parser("targets", help="the whole-body controller's targets over seeds (and "
@@ -420,7 +447,14 @@ def _parser() -> argparse.ArgumentParser:
                    help="print only a compact table: loss rate and, per metric "
                         "(comma-separated; default the mission's primary), the median with "
                         "its 95 %% interval and the worst run")
+    q.add_argument("--report", action="store_true",
+                   help="also write the HTML report DIR/report.html (tandemarm report)")
     q.set_defaults(fn=_cmd_campaign_summarize)
+    p = sub.add_parser("report", help="one self-contained HTML page of an output folder: "
+                                      "interactive plots, a 3-D replay of every run")
+    p.add_argument("dir", help="output folder of reproduce, scenario or a campaign; the "
+                               "report is written to DIR/report.html")
+    p.set_defaults(fn=_cmd_report)
     return ap
 
 

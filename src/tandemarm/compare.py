@@ -72,6 +72,8 @@ __all__ = [
 DEFAULT_IGNORE: tuple[str, ...] = (
     "logs/**",  # the stages' console output and logs/times.json: wall-clock timings
     "manifest.json",  # SHA-256 of every file, start and finish times, versions
+    "report.html",  # the HTML report: a view of the files compared here, with the versions
+    "**/report.html",
     "**/.*",  # hidden files: the temporaries of tandemarm.files.atomic_write (.NAME.PID.HEX.tmp)
     "**/.*/**",  # and anything in a hidden folder
 )

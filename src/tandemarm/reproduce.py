@@ -19,6 +19,10 @@ Stages and what each writes under the output folder:
     tandemarm's whole-body controller and the stability margins of its sampled loop →
     ``controller_wbc.json``.
 
+After the stages, a final step writes the HTML report of everything they wrote →
+``report.html`` (:mod:`tandemarm.report`; its status is the manifest's ``report``), and
+the manifest is written again to list it.
+
 The one dependency: ``scenarios`` flies the controller of ``design-ours``. With ``jobs = 1``
 the stages run one after another in this process. With ``jobs ≥ 2`` (the default on a
 machine with two cores or more) they run in worker processes: most of the work is
@@ -291,11 +295,28 @@ def reproduce(config: str | None = None, out: str | os.PathLike[str] = "out", *,
     stage_status = {n: ("done" if n in times else f"failed: {failed[n]}" if n in failed
                         else "interrupted" if interrupted else "not run") for n in STAGES}
     code = (INTERRUPTED if interrupted else FAILED if failed else LOST if lost else OK)
-    write_json(out / "logs" / "times.json",
-               {"jobs": jobs, "cores": os.cpu_count(), "total_s": total, "stages_s": times,
-                "failed": failed, "interrupted": interrupted})
+    timing = {"jobs": jobs, "cores": os.cpu_count(), "total_s": total, "stages_s": times,
+              "failed": failed, "interrupted": interrupted}
+    write_json(out / "logs" / "times.json", timing)
     stale = write_manifest(out, started, params, config, stage_status, code, lost)
-    print("stage times [s]: " + ", ".join(f"{k} {v:.1f}" for k, v in times.items()))
+    report_path = None
+    if not interrupted:
+        # the final step, after the stages: the report of everything they wrote (it reads
+        # the manifest just written), then the manifest again, listing the report
+        t1 = time.perf_counter()
+        report_path, report_err = _final_report(out)
+        timing["report_s"] = time.perf_counter() - t1
+        write_json(out / "logs" / "times.json", timing)
+        report_state = "done" if report_err is None else f"failed: {report_err}"
+        if report_err is not None:
+            print(f"report FAILED: {report_err}")
+            code = FAILED
+        stale = write_manifest(out, started, params, config, stage_status, code, lost,
+                               report=report_state)
+    print("stage times [s]: " + ", ".join(f"{k} {v:.1f}" for k, v in times.items())
+          + (f"; report {timing['report_s']:.1f}" if "report_s" in timing else ""))
+    if report_path is not None:
+        print(f"report: {report_path}")
     if stale:
         print(f"{len(stale)} file(s) under {out}/ are not from this run (listed as stale in "
               f"{out / MANIFEST}): {', '.join(stale[:5])}{' …' if len(stale) > 5 else ''}")
@@ -303,7 +324,7 @@ def reproduce(config: str | None = None, out: str | os.PathLike[str] = "out", *,
         print(f"tandemarm reproduce: interrupted after {total:.1f} s; queued stages "
               f"cancelled, running ones ended (exit status {INTERRUPTED})")
         return INTERRUPTED
-    if failed:
+    if failed or code == FAILED:
         for name, err in failed.items():
             print(f"stage {name} FAILED: {err} (log: {out / 'logs' / (name + '.log')})")
         return FAILED
@@ -321,13 +342,26 @@ def reproduce(config: str | None = None, out: str | os.PathLike[str] = "out", *,
 MANIFEST = "manifest.json"
 
 
+def _final_report(out: Path) -> tuple[Path | None, str | None]:
+    """The HTML report of the run's outputs (:func:`tandemarm.report.write_report`): its
+    path and None, or None and the error (the run's files stay as they are)."""
+    from tandemarm.report import write_report  # lazy: plotly, three.js
+
+    try:
+        return write_report(out), None
+    except Exception as err:  # reported by the caller; the stages' results stand
+        return None, f"{type(err).__name__}: {err}"
+
+
 def write_manifest(out: Path, started_ns: int, params, config: str | None,
                    stage_status: dict[str, str], code: int,
-                   lost: list[tuple[str, str, str, float]]) -> list[str]:
+                   lost: list[tuple[str, str, str, float]], *,
+                   report: str | None = None) -> list[str]:
     """Write ``out/manifest.json``: every file this run wrote (SHA-256, bytes), each stage's
-    status, the exit status, the runs that lost control, the versions, the parameters' hash;
-    files under ``out`` older than the run are listed as ``stale`` (an earlier run's, not
-    rewritten by this one) and their paths returned."""
+    status, the exit status, the runs that lost control, the versions, the parameters' hash
+    and (``report``) the final report step's status; files under ``out`` older than the run
+    are listed as ``stale`` (an earlier run's, not rewritten by this one) and their paths
+    returned."""
 
     files, stale = {}, []
     for f in sorted(p for p in out.rglob("*") if p.is_file()):
@@ -357,6 +391,8 @@ def write_manifest(out: Path, started_ns: int, params, config: str | None,
                      **{p: ver(p) for p in ("tandemarm", "jax", "jaxlib", "numpy", "scipy",
                                             "control", "slycot")}},
         "files": files, "stale": stale}
+    if report is not None:
+        manifest["report"] = report
     write_json(out / MANIFEST, manifest)
     return stale
 

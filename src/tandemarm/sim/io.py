@@ -45,6 +45,7 @@ __all__ = [
     "FORMAT",
     "column_layout",
     "load_metadata",
+    "load_result",
     "load_trajectories",
     "save_results",
 ]
@@ -355,3 +356,41 @@ def load_trajectories(path: str | os.PathLike[str]
             tr[key] = _unblob(b)
         out[(e["run"], e["controller"])] = tr
     return out
+
+
+def load_result(path: str | os.PathLike[str]) -> Any:
+    """Read a ``scenario_<name>.parquet`` file back as a
+    :class:`~tandemarm.sim.scenarios.ScenarioResult` (what the Markdown report and the
+    HTML report take).
+
+    The trajectories, controllers, gains and metrics are the saved ones exactly. The
+    scenario's runs are rebuilt from the saved trajectories: each :class:`~tandemarm.sim.
+    scenarios.RunSpec` takes its references, payloads and wind from the run's first
+    trajectory; its ``ee_ref`` (a path in Σb) and ``f_ee`` are not in the file and are
+    None: the gripper's earth-frame target is each trajectory's ``ee_ref`` [m].
+
+    Raises
+    ------
+    ValueError
+        The file was not written by :func:`save_results`.
+    """
+    from tandemarm.sim.scenarios import RunSpec, Scenario, ScenarioResult  # lazy: JAX
+
+    meta = load_metadata(path)
+    traj = load_trajectories(path)
+    runs = []
+    for label in meta["run_labels"]:
+        tr = next((v for (lb, _), v in traj.items() if lb == label), None)
+        if tr is None:
+            continue
+        n = int(np.shape(tr["t"])[0])
+
+        def get(key: str, shape: tuple[int, ...], tr=tr, n=n) -> np.ndarray:
+            return np.asarray(tr[key], dtype=float) if key in tr else np.zeros((n, *shape))
+
+        runs.append(RunSpec(label, get("p_ref", (4,)), get("q_ref", (9,)), get("payload", ()),
+                            get("payload_est", ()), get("wind", (3,))))
+    sc = Scenario(meta["scenario"], meta["title"], float(meta["duration_s"]), tuple(runs),
+                  dict(meta.get("info") or {}))
+    return ScenarioResult(sc, tuple(meta["controllers"]), meta["gains"], traj,
+                          dict(meta.get("metrics") or {}))
