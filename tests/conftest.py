@@ -8,6 +8,14 @@ import pytest
 from hypothesis import settings
 
 import tandemarm
+from tandemarm.xla import enable_compilation_cache
+
+# The tests use the persistent compilation cache as the CLI does (``$TANDEMARM_CACHE``, else
+# ~/.cache/tandemarm/jax): a closed loop of a shape compiled by one test, by a `tandemarm`
+# subprocess or by the other pytest-xdist worker is loaded, not compiled again, in the others
+# (each Loop object is its own jit; the programs are equal). A test of the cache itself
+# sets its own folder (tests/test_reproduce.py).
+enable_compilation_cache()
 
 # Property tests draw the same examples on every run (a red CI must be reproducible, and one
 # that passed must stay green); HYPOTHESIS_PROFILE=explore draws fresh ones to hunt for edges.
