@@ -273,3 +273,16 @@ def test_cli_import_loads_no_plotly():
             "print('plotly' in sys.modules, 'tandemarm.report' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_reproduce_final_step_reports_its_error_and_its_file(scenario_dir, tmp_path):
+    from tandemarm.reproduce import _final_report
+
+    path, err = _final_report(tmp_path)  # nothing to report: the error, no file
+    assert path is None and err.startswith("ReportError:") and "campaign.json" in err
+    d = tmp_path / "out"
+    (d / "scenarios").mkdir(parents=True)
+    for p in scenario_dir.iterdir():
+        (d / "scenarios" / p.name).write_bytes(p.read_bytes())
+    path, err = _final_report(d)
+    assert err is None and path == d / "report.html" and path.stat().st_size > 0

@@ -105,6 +105,11 @@ def test_reproduce_with_two_processes_writes_everything(tmp_path):
     for rel, f in man["files"].items():
         assert hashlib.sha256((out / rel).read_bytes()).hexdigest() == f["sha256"], rel
     assert "scenarios/scenarios.md" in man["files"] and "logs/times.json" in man["files"]
+    # the final step: the report of this run (it reads the scenario_9 file and leaves it
+    # out), listed by the manifest written again after it
+    assert f"report: {out / 'report.html'}" in proc.stdout
+    assert man["report"] == "done" and "report.html" in man["files"]
+    assert 0 < times["report_s"] < 60
     metrics = {p.stem.removeprefix("metrics_"): json.loads(p.read_text())
                for p in (out / "scenarios").glob("metrics_*.json")}
     lost = lost_runs(metrics)

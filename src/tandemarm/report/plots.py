@@ -170,8 +170,10 @@ def _axis_key(ref: str) -> str:
 
 
 def _fig(title: str, traces: list, layout: dict, height: int, kind: str) -> dict[str, Any]:
-    base = {"margin": {"l": 60, "r": 20, "t": 50, "b": 40}, "hovermode": "x unified",
-            "legend": {"groupclick": "togglegroup", "orientation": "h", "y": -0.06},
+    base = {"margin": {"l": 60, "r": 20, "t": 50, "b": 80}, "hovermode": "x unified",
+            # below the axes' titles, at the foot of the figure
+            "legend": {"groupclick": "togglegroup", "orientation": "h", "yref": "container",
+                       "y": 0.0, "yanchor": "bottom"},
             "title": {"text": title, "font": {"size": 14}}}
     return {"title": title, "kind": kind, "traces": traces, "layout": base | layout,
             "height": height}
@@ -223,7 +225,7 @@ def _pose_fig(result: Any, store: ArrayStore, label_of, title: str, grid: tuple[
                                 _color(c, j), cell, group=c, show=c not in shown))
             shown.add(c)
         layout[_axis_key(cell[0])]["title"] = {"text": "t (s)"} if cell in cells[-2:] else {}
-    return _fig(_title(result, title), traces, layout, 180 * grid[0] + 120, kind)
+    return _fig(_title(result, title), traces, layout, 180 * grid[0] + 150, kind)
 
 
 def _joints_fig(result: Any, store: ArrayStore, label: str) -> dict[str, Any]:
@@ -242,7 +244,7 @@ def _joints_fig(result: Any, store: ArrayStore, label: str) -> dict[str, Any]:
             traces.append(_line(run.t, run.series(np.degrees(run.state(12 + j))),
                                 _label(c, run), _color(c, i), cell, group=c, show=j == 0))
     layout["xaxis3"]["title"] = {"text": "t (s)"}
-    return _fig(_title(result, "joint motions (cf. paper Fig. 18)"), traces, layout, 620,
+    return _fig(_title(result, "joint motions (cf. paper Fig. 18)"), traces, layout, 650,
                 "joints")
 
 
@@ -271,7 +273,7 @@ def _disturbance_fig(result: Any, store: ArrayStore, label: str, ctrl: str) -> d
     layout["xaxis11"]["title"] = {"text": "t (s)"}
     layout["xaxis12"]["title"] = {"text": "t (s)"}
     return _fig(_title(result, f"disturbance estimation, {_label(ctrl, run)} (cf. paper "
-                               "Fig. 19)"), traces, layout, 1000, "disturbance")
+                               "Fig. 19)"), traces, layout, 1040, "disturbance")
 
 
 _PAPER_FIG = {"3.1": 20, "3.2": 21, "3.3": 22}
@@ -285,7 +287,7 @@ def _ee_fig(result: Any, store: ArrayStore, label: str) -> dict[str, Any]:
         layout[_axis_key(cells[2 * r][0])]["matches"] = "x"
     # right column: the Y–Z path over rows 1–2, the error norm in row 3
     top = layout["yaxis2"]["domain"][1]
-    layout["yaxis2"]["domain"] = [layout["yaxis4"]["domain"][0], top]
+    layout["yaxis2"]["domain"] = [layout["yaxis4"]["domain"][0] + 0.05, top]  # room: x title
     del layout["xaxis4"], layout["yaxis4"]
     traces: list = []
     ref_run = next((r for _, r in runs if "ee_ref" in r.tr), None)
@@ -332,7 +334,7 @@ def _ee_fig(result: Any, store: ArrayStore, label: str) -> dict[str, Any]:
     fig_no = _PAPER_FIG.get(name)
     which = f", run '{label}'" if len(result.scenario.runs) > 1 else ""
     cf = f" (cf. paper Fig. {fig_no})" if fig_no else ""
-    f = _fig(_title(result, result.scenario.title + which + cf), traces, layout, 640,
+    f = _fig(_title(result, result.scenario.title + which + cf), traces, layout, 680,
              "end_effector")
     # traces on the path panel are drawn with markers-free lines: x is y, not time
     f["layout"]["hovermode"] = "closest"
@@ -379,7 +381,7 @@ def _actuator_fig(result: Any, store: ArrayStore, label: str, limits: Any) -> di
         layout[_axis_key(cells[2 * ncol + col][0])]["title"] = {"text": "t (s)"}
     layout["annotations"] = annotations
     f = _fig(_title(result, f"actuator usage, run '{label}' (limits dotted)"), traces, layout,
-             620, "actuators")
+             650, "actuators")
     f["layout"]["margin"]["t"] = 70
     return f
 
