@@ -133,8 +133,10 @@ def _params_section(c: Contents, say: Say) -> tuple[str, Any]:
             src_note = f"{config} merged over the package's parameter set"
             texts.append(Path(config).read_text(encoding="utf-8"))
     except (OSError, ValueError) as err:
-        say(f"parameters: {config} could not be read ({err}); the package's parameter set "
-            "is shown")
+        note = (f"parameters: the run's file {config} could not be read ({err}); the "
+                "package's parameter set is shown")
+        say(note)
+        c.notes.append(note)
         params, config = load_params(), None
     texts.append((resources.files("tandemarm") / "data" / "paper.toml").read_text("utf-8"))
     sources: dict[str, str] = {}

@@ -17,6 +17,7 @@ Long traces are decimated for the page only (every k-th sample, at most
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -464,8 +465,7 @@ def campaign_figures(rows: Mapping[str, np.ndarray], tables: Mapping[str, Any],
     if names and cs:
         ncol = min(3, len(names))
         nrow = math.ceil(len(names) / ncol)
-        layout, cells = _grid(nrow, ncol, share_x=False, vgap=0.12 / max(1, nrow - 1) if nrow > 1
-                              else 0.07)
+        layout, cells = _grid(nrow, ncol, share_x=False, vgap=0.3 / nrow)
         ctrl = np.asarray(rows["controller"]).astype(str)
         n = ctrl.size
         error = np.asarray(rows.get("error", np.full(n, "", dtype=object))).astype(str)
@@ -503,11 +503,12 @@ def campaign_figures(rows: Mapping[str, np.ndarray], tables: Mapping[str, Any],
                     x_all).sum():
                 ya["type"] = "log"
             xa = layout[_axis_key(cell[0])]
-            annotations.append({"text": meta.get("text", name) + (
-                " (primary)" if name == tables.get("primary") else ""), "xref": "paper",
+            text = meta.get("text", name) + (" (primary)" if name == tables.get("primary")
+                                             else "")
+            annotations.append({"text": "<br>".join(textwrap.wrap(text, 48)), "xref": "paper",
                 "yref": "paper", "x": float(np.mean(xa["domain"])),
                 "y": float(ya["domain"][1]), "yanchor": "bottom", "showarrow": False,
-                "font": {"size": 11}})
+                "font": {"size": 10}})
         layout["annotations"] = annotations
         state = "" if tables.get("complete", True) else (
             f" — incomplete: {tables.get('rows')} of {tables.get('expected')} rows")
