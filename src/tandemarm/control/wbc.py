@@ -521,10 +521,11 @@ def _gripper_reference(wp: WbcParams, xh, acc, ee_ref, qref):
     def pinv(J):
         return J.T @ jnp.linalg.inv(J @ J.T + lam2 * jnp.eye(3))
 
-    q = qref[0:3]
-    for _ in range(2):
+    def newton(_, q):
         J = mb.gripper_jacobian(arm, q)
-        q = jnp.clip(q + pinv(J) @ (pb - mb.end_effector(arm, q)), lo, hi)
+        return jnp.clip(q + pinv(J) @ (pb - mb.end_effector(arm, q)), lo, hi)
+
+    q = jax.lax.fori_loop(0, 2, newton, qref[0:3])  # (one traced copy, issue 16)
     # the correction stays within ``ik_reach`` of the planned joint path, and the joint
     # velocity and acceleration within the servos' means
     dq = q - qref[0:3]
@@ -583,10 +584,11 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
                                                 al._dp(wp.wm, state.u_prev[2]))[0][1]
                 - W_meas[1])
 
-    v_air = state.v_air
-    for _ in range(2):
+    def newton(_, v_air):
         res_v, dres = jax.jvp(lat_residual, (v_air,), (jnp.ones_like(v_air),))
-        v_air = jnp.clip(v_air - res_v / jnp.minimum(dres, 0.3 * wp.lateral_drag), -6.0, 6.0)
+        return jnp.clip(v_air - res_v / jnp.minimum(dres, 0.3 * wp.lateral_drag), -6.0, 6.0)
+
+    v_air = jax.lax.fori_loop(0, 2, newton, state.v_air)
     v_air = jnp.where(started, state.v_air + wp.a_dob * (v_air - state.v_air), 0.0)
     v_exit = -wp.wm.kappa * wp.wind_aware * v_air
     W_cmd = al.model_wrench(m, wp.wm, state.u_prev, v_exit)
