@@ -251,13 +251,19 @@ def _margins_table(ms: Sequence[Mapping[str, Any]]) -> str:
                     _fmt(m.get("disk_gm_db"), 2), _fmt(m.get("disk_pm_deg"), 1)] for m in ms])
 
 
-def _matrix(name: str, M: Any) -> str:
+def _matrix(name: str, M: Any, rows_names: Sequence[str] = (),
+            col_names: Sequence[str] = ()) -> str:
+    """A gain matrix as a table; rows and columns named where the names fit its shape."""
     a = np.asarray(M, dtype=float)
     if a.ndim != 2:
         return f"<p>{_e(name)} = {_e(_fmt(M))}</p>"
-    rows = [[f"{v:+.4g}" for v in r] for r in a]
+    cols = list(col_names) if len(col_names) == a.shape[1] else [
+        str(j + 1) for j in range(a.shape[1])]
+    rnames = list(rows_names) if len(rows_names) == a.shape[0] else [
+        str(i + 1) for i in range(a.shape[0])]
+    rows = [[rn, *[f"{v:+.4g}" for v in r]] for rn, r in zip(rnames, a, strict=True)]
     return (f'<div class="matrix"><div class="mname">{_e(name)} ({a.shape[0]}×{a.shape[1]})'
-            f"</div>" + _table([str(j + 1) for j in range(a.shape[1])], rows) + "</div>")
+            f"</div>" + _table(["", *cols], rows) + "</div>")
 
 
 def _hinf(name: str, d: Mapping[str, Any], root: Path, images: bool) -> str:
@@ -278,9 +284,12 @@ def _hinf(name: str, d: Mapping[str, Any], root: Path, images: bool) -> str:
     if isinstance(poles, Mapping):
         parts.append(f"<p>Closed-loop poles [1/s]: {_e(_complex(poles['real'], poles['imag']))}"
                      "</p>")
-    for k in ("Kb", "Kf"):
-        if k in d:
-            parts.append(_matrix(k, d[k]))
+    from tandemarm.linearize import INPUT_NAMES, STATE_NAMES
+
+    if "Kb" in d:  # rows: the inputs u_b, columns: the paper's states x_b (eq. 24)
+        parts.append(_matrix("Kb", d["Kb"], INPUT_NAMES, STATE_NAMES))
+    if "Kf" in d:
+        parts.append(_matrix("Kf", d["Kf"], INPUT_NAMES))
     pd = d.get("outer_pd") or {}
     if pd:
         ax = pd.get("axes", [])
