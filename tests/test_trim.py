@@ -314,3 +314,32 @@ def test_push_limit_is_the_edge_of_the_unstalled_trim():
     weak, heavy = rows["mass -10 %, k_duct +20 %"], rows["mass +10 %, k_duct -20 %"]
     assert weak["window_edge_Nm"] < rows["nominal"]["window_edge_Nm"] < heavy["window_edge_Nm"]
     assert weak["limit_N"]["push side"] < f < heavy["limit_N"]["push side"]
+
+
+def test_require_flyable_keeps_the_trim_on_disk(params, tmp_path, monkeypatch):
+    """The trim at the initial posture is written once beside the compilation cache and read
+    back equal to the solved one; other parameters get another file, and a stored trim
+    beyond the actuator limits is still refused (issue 16)."""
+    from tandemarm.trim import require_flyable, trim_cache_path
+
+    monkeypatch.setenv("TANDEMARM_CACHE", str(tmp_path / "jax"))
+    path = trim_cache_path(params)
+    assert not path.exists()
+    solved = require_flyable(params)
+    assert path.is_file()
+    read = require_flyable(params)  # from the file now
+    ref = hover_trim(params)
+    for tr in (solved, read):
+        np.testing.assert_array_equal(tr.x, ref.x)
+        np.testing.assert_array_equal(tr.u, ref.u)
+        np.testing.assert_array_equal(tr.omega, ref.omega)
+        assert tr.power == ref.power and tr.limits == ref.limits == ()
+    heavy = params.replace(**{"vehicle.mass": float(params.vehicle.mass) * 1.05})
+    assert trim_cache_path(heavy) != path
+    # a trim that exceeds a limit, stored: refused as when it is solved
+    tight = params.replace(**{"mixer.omega_max": 440.0})  # rad/s, below the hover's 448.6
+    with pytest.raises(TrimError, match=r"rotor .* rpm outside"):
+        require_flyable(tight)
+    assert trim_cache_path(tight).is_file()
+    with pytest.raises(TrimError, match="exceeds the actuator limits"):
+        require_flyable(tight)

@@ -7,17 +7,23 @@ Solved by Newton's method on the exact (forward-mode AD) Jacobian.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tandemarm.files import jsonable, write_text
 from tandemarm.model.ducted_fan import ducted_fan
 from tandemarm.model.plant import Env, hover_state, plant_details
-from tandemarm.params import Params
+from tandemarm.params import Params, to_dict
 
-__all__ = ["Trim", "TrimError", "hover_trim", "point_jacobians", "require_flyable"]
+__all__ = ["Trim", "TrimError", "hover_trim", "point_jacobians", "require_flyable",
+           "trim_cache_path"]
 
 
 class TrimError(RuntimeError):
@@ -199,8 +205,20 @@ def require_flyable(params: Params) -> Trim:
     """The hover trim at the initial posture, refused (:class:`TrimError`) when it exceeds an
     actuator limit: a vehicle that cannot hover within its rotor speeds, vane travel and
     joint torques cannot be designed for or flown, so the commands that do either stop here,
-    before minutes of work (issue 14). ``tandemarm trim`` reports such a trim instead."""
-    tr = hover_trim(params)
+    before minutes of work (issue 14). ``tandemarm trim`` reports such a trim instead.
+
+    The trim is kept on disk beside the compilation cache (:func:`trim_cache_path`): a
+    second ``tandemarm`` process with the same parameters and the same model code reads it
+    instead of tracing and loading the trim's Jacobian program again (3–8 s of every
+    command's start, issue 16)."""
+    path = trim_cache_path(params)
+    tr = _read_trim(path)
+    if tr is None:
+        tr = hover_trim(params)
+        try:
+            write_text(path, json.dumps(jsonable(dataclasses.asdict(tr))))
+        except OSError:  # a read-only cache: the trim is returned all the same
+            pass
     if tr.limits:
         raise TrimError("the hover trim at the initial posture exceeds the actuator limits: "
                         + "; ".join(tr.limits) + " (check vehicle.mass, arm.link_mass, the "
@@ -208,3 +226,35 @@ def require_flyable(params: Params) -> Trim:
                         "joint.torque_max)")
     return tr
 
+
+
+#: The source files whose code decides a trim: a cached trim is keyed by their content.
+_TRIM_SOURCES = ("trim.py", "params.py", "model/plant.py", "model/ducted_fan.py",
+                 "model/vanes.py", "model/multibody.py", "model/actuators.py",
+                 "model/rotations.py")
+
+
+def trim_cache_path(params: Params) -> Path:
+    """Where :func:`require_flyable` keeps the trim of ``params`` at the initial posture:
+    ``<cache>/trims/<key>.json`` beside the compilation cache (:func:`tandemarm.xla.
+    cache_dir`), the key a digest of the parameters and of the model's source files."""
+    from tandemarm.xla import cache_dir
+
+    h = hashlib.sha256(json.dumps(jsonable(to_dict(params)), sort_keys=True).encode())
+    root = Path(__file__).parent
+    for name in _TRIM_SOURCES:
+        h.update((root / name).read_bytes())
+    return cache_dir().parent / "trims" / f"{h.hexdigest()[:24]}.json"
+
+
+def _read_trim(path: Path) -> Trim | None:
+    """The trim stored at ``path``, or None when absent or unreadable (then it is solved)."""
+    try:
+        d = json.loads(path.read_text())
+        arrays = {f.name for f in dataclasses.fields(Trim)} - {
+            "power", "residual", "iterations", "payload", "limits"}
+        return Trim(**{k: (np.asarray(v, dtype=float) if k in arrays else v)
+                       for k, v in d.items() if k != "limits"},
+                    limits=tuple(d["limits"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
