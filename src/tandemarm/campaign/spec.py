@@ -91,7 +91,7 @@ from typing import Any
 
 import numpy as np
 
-from tandemarm.env.wind import SEVERITIES
+from tandemarm.env.wind import GUST_SETTINGS
 from tandemarm.params import ParameterError, Params, load_params, validate
 from tandemarm.sim.controllers import names as controller_names
 from tandemarm.sim.scenarios import SCENARIOS
@@ -115,8 +115,6 @@ MAX_RUNS = 1_000_000
 #: Uncertain quantities that are not vehicle parameters: the payload [kg] and the gust
 #: severity.
 SPECIAL = ("payload", "gust")
-#: Severities ``gust`` may take (``"none"``: calm air).
-GUST_VALUES = ("none", *SEVERITIES)
 
 _TOP = ("campaign", "uncertain", "mission")
 _CAMPAIGN_KEYS = ("mission", "controllers", "runs", "seed", "config", "name", "noise", "gust",
@@ -349,9 +347,9 @@ def _check_range(u: Uncertain, nominal: Params) -> None:
     if u.name == "gust":
         if u.dist != "choice" or u.relative:
             raise SpecError(f"{where}: the gust severity is a choice (dist = \"choice\")")
-        bad = [v for v in u.values if v not in GUST_VALUES]
+        bad = [v for v in u.values if v not in GUST_SETTINGS]
         if bad:
-            raise SpecError(f"{where}.values: {bad} not allowed; allowed {list(GUST_VALUES)}")
+            raise SpecError(f"{where}.values: {bad} not allowed; allowed {list(GUST_SETTINGS)}")
         return
     value, _ = _field(nominal, u.name)
     if np.ndim(value) and not u.relative:
@@ -462,7 +460,7 @@ def parse_campaign(raw: Mapping[str, Any], *, base_dir: str | Path = ".") -> Cam
     if not isinstance(name, str):
         raise SpecError(f"campaign.name = {name!r}: a string")
     noise = _flag(camp, "noise", True)
-    gust = _one_of(camp, "gust", GUST_VALUES, "light")
+    gust = _one_of(camp, "gust", GUST_SETTINGS, "light")
     plain = _flag(camp, "plain_l1", False)
     seeds = _one_of(camp, "seeds", SEED_MODES)
     first = camp.get("first_seed", 0)

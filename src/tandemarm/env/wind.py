@@ -84,6 +84,7 @@ from jax import Array
 
 __all__ = [
     "ALTITUDE_MAX",
+    "GUST_SETTINGS",
     "NOISE_INTENSITY",
     "SEVERITIES",
     "V_REF",
@@ -107,6 +108,8 @@ KT = 1852.0 / 3600.0  # [m/s] per knot
 ALTITUDE_MAX = 1000.0 * FT  # [m] upper limit (exclusive) of the MIL-F-8785C low-altitude model
 W20_KT = {"light": 15.0, "moderate": 30.0, "severe": 45.0}  # [kt] wind at 20 ft, MIL-F-8785C
 SEVERITIES = tuple(W20_KT)
+#: The gust settings a mission or a campaign takes: no turbulence, or a severity.
+GUST_SETTINGS = ("none", *SEVERITIES)
 V_REF = 5.0  # [m/s] reference convection speed for hover (module docstring, "Hover")
 NOISE_INTENSITY = math.pi  # E[η(t)η(t')] = π δ(t − t'): unit one-sided PSD per rad/s
 _AXES = ("u", "v", "w")

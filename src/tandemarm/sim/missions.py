@@ -163,11 +163,11 @@ def build_mission(raw: Any, params: Params, *, ts: float = 0.01):
     title = raw.get("title", "user mission")
     if not isinstance(title, str):
         raise MissionError(f"mission.title = {title!r}: a string")
-    from tandemarm.env.wind import SEVERITIES
+    from tandemarm.env.wind import GUST_SETTINGS
 
     gust = raw.get("gust", "none")
-    if gust not in ("none", *SEVERITIES):
-        raise MissionError(f"mission.gust = {gust!r}: allowed {['none', *SEVERITIES]}")
+    if gust not in GUST_SETTINGS:
+        raise MissionError(f"mission.gust = {gust!r}: allowed {list(GUST_SETTINGS)}")
     n = round(duration / ts)
     t = np.arange(n) * ts
     base = _vehicle_path(raw, t, duration)
