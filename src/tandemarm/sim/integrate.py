@@ -19,8 +19,8 @@ from jax import Array
 from tandemarm.model.plant import STATE_NAMES, plant
 from tandemarm.sim.envelope import first_nonfinite
 
-__all__ = ["BAD_STATE", "PLANT_DT", "RK4_A", "SimulationDiverged", "check_finite", "integrate",
-           "rk4_step", "simulate"]
+__all__ = ["BAD_STATE", "PLANT_DT", "RK4_A", "RK4_B", "SimulationDiverged", "check_finite",
+           "integrate", "rk4_step", "simulate"]
 
 
 PLANT_DT = 0.005
@@ -49,26 +49,33 @@ class SimulationDiverged(RuntimeError):
 
 
 #: The classical Runge–Kutta tableau: stage i is evaluated at x + RK4_A[i]·dt·k_{i-1}, and the
-#: step is x + dt·Σ RK4_B[i]·k_i (summed in the order k1 + 2k2 + 2k3 + k4, divided by 6).
+#: step is x + dt/6·Σ RK4_B[i]·k_i, summed in the order k1 + 2k2 + 2k3 + k4.
 RK4_A = (0.0, 0.5, 0.5, 1.0)
+RK4_B = (1.0, 2.0, 2.0, 1.0)
 
 
 def rk4_step(f: Callable[[Array, Array], Array], x: Array, u: Array, dt: float) -> Array:
     """One classical Runge–Kutta step of ẋ = f(x, u) with u held over the step.
 
     The four stages are one loop over a single traced evaluation of ``f`` (``lax.fori_loop``
-    with static bounds, so ``jvp``/``grad``/``vmap`` go through it), not four inlined copies of
-    it: the closed loop's program shrinks 3× and compiles 2–3.5× faster, and runs no slower
-    (docs/simulation.md, "Speed"). Stage 1 evaluates at x + 0·k = x exactly.
+    with static bounds, so ``jvp``/``grad``/``vmap`` go through it), not four inlined copies:
+    the closed loop's program is 3× smaller and compiles 2–3.6× faster, and it runs faster
+    too, single and batched (docs/simulation.md, "Speed"). The loop carries the last stage
+    and the weighted sum, which it adds in the order of the written formula (0 + k1 + 2k2 +
+    2k3 + k4); stage 1 is evaluated at x + 0·0 = x exactly.
     """
-    a = jnp.asarray(RK4_A, dtype=jnp.result_type(x, float)) * dt
+    dtype = jnp.result_type(x, float)
+    a = jnp.asarray(RK4_A, dtype=dtype) * dt
+    b = jnp.asarray(RK4_B, dtype=dtype)
 
-    def stage(i, ks):
-        k_prev = ks[jnp.maximum(i - 1, 0)]
-        return ks.at[i].set(f(x + a[i] * k_prev, u))
+    def stage(i, carry):
+        k_prev, acc = carry
+        k = f(x + a[i] * k_prev, u)
+        return k, acc + b[i] * k
 
-    ks = jax.lax.fori_loop(0, 4, stage, jnp.zeros((4, *jnp.shape(x)), a.dtype))
-    return x + (dt / 6.0) * (ks[0] + 2.0 * ks[1] + 2.0 * ks[2] + ks[3])
+    zero = jnp.zeros(jnp.shape(x), dtype)
+    _, acc = jax.lax.fori_loop(0, 4, stage, (zero, zero))
+    return x + (dt / 6.0) * acc
 
 
 def _scan(f: Callable[[Array, Array], Array], x0: Array, us: Array, dt: float):
