@@ -1,0 +1,265 @@
+"""Issue 16's figures, each beside its target and a baseline revision's, measured back to back.
+
+    python benchmarks/bench_speed.py [--vs REV] [--threads 1] [--no-cli]
+
+With ``--vs REV`` (a commit, default none) the same measurements run first on ``REV`` (a
+temporary ``git worktree`` of it, imported through ``PYTHONPATH`` from the same virtual
+environment), then on the working tree, in child processes one after the other: the two
+columns come from one run, as the machine's speed moves 2× within a session. Each child:
+
+* **compile** of the closed loops on scenario 2's 60 s shape, persistent cache off: trace,
+  lower and XLA seconds and the program's StableHLO size (BC single run, BC batch of 16,
+  WBC single run);
+* **run** after compilation, best of 3: µs per sample of a single BC run (and its real-time
+  factor), µs per run-sample of BC batches of 16 and 64;
+* **plant**: one RK4 step with aerodynamics (the path ``simulate`` uses, 10 ms), single and
+  vmapped over 256 trajectories, µs per trajectory-step;
+* **CLI** (unless ``--no-cli``): ``tandemarm scenario 1 --controller bc`` wall seconds with
+  an empty compilation cache (the design cached: it is loaded from the user's design cache
+  or made once first), then the same command again (the cache warm).
+
+Prints one table (figure, target, baseline, now) and writes
+``benchmarks/results/bench_speed.json``; nothing is asserted. ``make test``'s wall time is not
+measured here (20 minutes; CI reports it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from _common import limit_threads, write_results
+
+limit_threads(sys.argv)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: figure → (target, unit, better direction); issue 16.
+TARGETS = {
+    "compile_bc_single_s": (10.0, "s", "lower"),
+    "compile_bc_batch16_s": (None, "s", "lower"),
+    "compile_wbc_single_s": (None, "s", "lower"),
+    "hlo_ops_bc_single": (None, "ops", "lower"),
+    "hlo_ops_wbc_single": (None, "ops", "lower"),
+    "run_bc_single_us_per_sample": (10.0, "µs", "lower"),
+    "run_bc_single_real_time_x": (1000.0, "×", "higher"),
+    "run_bc_batch16_us_per_run_sample": (5.0, "µs", "lower"),
+    "run_bc_batch64_us_per_run_sample": (None, "µs", "lower"),
+    "plant_rk4_single_us": (None, "µs", "lower"),
+    "plant_rk4_batch256_us_per_traj": (None, "µs", "lower"),
+    "cli_scenario1_cold_cache_s": (20.0, "s", "lower"),
+    "cli_scenario1_warm_cache_s": (5.0, "s", "lower"),
+}
+
+
+# ------------------------------------------------------------------ the child's measurements
+def _stages(jitted, *args, **kw) -> dict[str, float]:
+    t0 = time.perf_counter()
+    traced = jitted.trace(*args, **kw)
+    t1 = time.perf_counter()
+    lowered = traced.lower()
+    t2 = time.perf_counter()
+    compiled = lowered.compile()
+    t3 = time.perf_counter()
+    ops = sum(1 for line in lowered.as_text().splitlines() if " = " in line)
+    return {"trace_s": t1 - t0, "lower_s": t2 - t1, "xla_s": t3 - t2, "total_s": t3 - t0,
+            "hlo_ops": ops, "compiled": compiled}
+
+
+def _loop_case(name: str, batch: int):
+    """The loop of controller ``name`` and its inputs for scenario 2 (60 s), ``batch`` runs
+    (1: a single run)."""
+    import jax
+    import numpy as np
+
+    from tandemarm.params import load_params
+    from tandemarm.sim import scenarios as scn
+    from tandemarm.sim.controllers import controller, designs_for
+
+    p = load_params()
+    design = designs_for((name,), p, "ours", None)[name]
+    ctrl = controller(name)
+    loop = ctrl.loop(float(design.ts), 0, None)
+    sc = scn.build_scenario("2", p, ts=float(design.ts), seed=0)
+    run = sc.runs[0]
+    n = run.p_ref.shape[0]
+    exo1 = scn.scenario_signals("2", 0, run, p, np.zeros(3), n, 0, True)
+    bp1 = ctrl.block_params(design)
+    x01 = np.asarray(design.x_trim, float)
+    if batch == 1:
+        exo, x0 = loop._inputs(x01, exo1, False)[:2]
+        return loop, (p, bp1, x0, exo), {"batched": False}, n
+    exo = {k: np.repeat(v[None], batch, 0) for k, v in exo1.items()}
+    exo_j, x0 = loop._inputs(np.repeat(x01[None], batch, 0), exo, True)[:2]
+    bp = jax.tree.map(lambda a: np.repeat(np.asarray(a)[None], batch, 0), bp1)
+    return loop, (p, bp, x0, exo_j), {"batched": True}, n
+
+
+def _best(fn, repeat: int = 3) -> float:
+    import jax
+
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _plant_rk4() -> dict[str, float]:
+    import jax
+    import jax.numpy as jnp
+
+    from tandemarm.model.plant import Env, plant
+    from tandemarm.params import load_params
+    from tandemarm.sim.integrate import integrate
+    from tandemarm.trim import hover_trim
+
+    p = load_params()
+    tr = hover_trim(p)
+    env = Env.calm(0.0)
+    x0, u = jnp.asarray(tr.x), jnp.asarray(tr.u)
+
+    def run(x, us):
+        return integrate(lambda z, uu: plant(p, z, uu, env, "torque"), x, us, 0.01)[0]
+
+    n1, nb, b = 2000, 200, 256
+    single = jax.jit(run)
+    us1 = jnp.tile(u, (n1, 1))
+    jax.block_until_ready(single(x0, us1))
+    t1 = _best(lambda: single(x0, us1))
+    batch = jax.jit(jax.vmap(run))
+    xb, usb = jnp.tile(x0, (b, 1)), jnp.tile(u, (b, nb, 1))
+    jax.block_until_ready(batch(xb, usb))
+    tb = _best(lambda: batch(xb, usb))
+    return {"plant_rk4_single_us": t1 / n1 * 1e6,
+            "plant_rk4_batch256_us_per_traj": tb / (nb * b) * 1e6}
+
+
+def _cli(tmp: Path, env_base: dict) -> dict[str, float]:
+    cache = tmp / "cache"
+    designs = Path(os.environ.get("TANDEMARM_CACHE", Path.home() / ".cache" / "tandemarm" /
+                                  "jax")).parent / "designs"
+    if designs.is_dir():
+        shutil.copytree(designs, cache / "designs", dirs_exist_ok=True)
+    env = dict(env_base, TANDEMARM_CACHE=str(cache / "jax"))
+    cmd = [sys.executable, "-c", "import sys; from tandemarm.cli import main; "
+           "sys.exit(main(sys.argv[1:]))", "scenario", "1", "--controller", "bc"]
+
+    def once(out: str) -> float:
+        t0 = time.perf_counter()
+        r = subprocess.run([*cmd, "--out", str(tmp / out)], env=env, capture_output=True,
+                           text=True)
+        if r.returncode not in (0, 3):
+            raise RuntimeError(f"tandemarm scenario 1 failed ({r.returncode}): {r.stderr}")
+        return time.perf_counter() - t0
+
+    once("prime")  # the design into the cache if it was not there
+    shutil.rmtree(cache / "jax", ignore_errors=True)
+    cold = once("cold")
+    warm = once("warm")
+    return {"cli_scenario1_cold_cache_s": cold, "cli_scenario1_warm_cache_s": warm}
+
+
+def child(out: Path, cli: bool) -> None:
+    import jax
+
+    jax.config.update("jax_enable_compilation_cache", False)
+    import tandemarm  # noqa: F401  (x64, the XLA option)
+
+    res: dict[str, float] = {"load_before": os.getloadavg()[0]}
+    for name, batch, key in (("bc", 1, "bc_single"), ("bc", 16, "bc_batch16"),
+                             ("wbc", 1, "wbc_single")):
+        loop, args, kw, n = _loop_case(name, batch)
+        st = _stages(loop._run, *args, **kw)
+        res[f"compile_{key}_s"] = st["total_s"]
+        res[f"compile_{key}_xla_s"] = st["xla_s"]
+        res[f"hlo_ops_{key}"] = st["hlo_ops"]
+        print(f"    compile {key}: {st['total_s']:.1f} s ({st['hlo_ops']} ops)", flush=True)
+        if key == "bc_single":
+            compiled = st["compiled"]
+            t = _best(lambda c=compiled, a=args: c(*a))
+            res["run_bc_single_us_per_sample"] = t / n * 1e6
+            res["run_bc_single_real_time_x"] = n * float(loop.ts) / t
+        if key == "bc_batch16":
+            compiled = st["compiled"]
+            t = _best(lambda c=compiled, a=args: c(*a))
+            res["run_bc_batch16_us_per_run_sample"] = t / (n * batch) * 1e6
+    loop, args, kw, n = _loop_case("bc", 64)
+    jax.block_until_ready(loop._run(*args, **kw))
+    t = _best(lambda: loop._run(*args, **kw))
+    res["run_bc_batch64_us_per_run_sample"] = t / (n * 64) * 1e6
+    res.update(_plant_rk4())
+    print("    runs and plant step done", flush=True)
+    if cli:
+        with tempfile.TemporaryDirectory() as tmp:
+            res.update(_cli(Path(tmp), dict(os.environ)))
+    res["load_after"] = os.getloadavg()[0]
+    out.write_text(json.dumps(res))
+
+
+# ------------------------------------------------------------------ the parent
+def _run_child(src: Path, label: str, cli: bool, threads: str) -> dict:
+    with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
+        out = Path(f.name)
+    env = dict(os.environ, PYTHONPATH=str(src), TANDEMARM_XLA_SMALL_LOOP="1")
+    print(f"{label}: {src}", flush=True)
+    cmd = [sys.executable, __file__, "--child", str(out), "--threads", threads]
+    if not cli:
+        cmd.append("--no-cli")
+    subprocess.run(cmd, env=env, check=True)
+    res = json.loads(out.read_text())
+    out.unlink()
+    return res
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "—"
+    return f"{v:,.0f}" if abs(v) >= 100 else f"{v:.2f}" if abs(v) >= 1 else f"{v:.3f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--vs", default=None, help="baseline revision (git), measured first")
+    ap.add_argument("--threads", default="1")
+    ap.add_argument("--no-cli", action="store_true")
+    ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        child(Path(args.child), not args.no_cli)
+        return
+    cols: dict[str, dict] = {}
+    if args.vs:
+        wt = Path(tempfile.mkdtemp(prefix="tandemarm-bench-"))
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(wt),
+                        args.vs], check=True, capture_output=True)
+        try:
+            cols[args.vs] = _run_child(wt / "src", f"baseline {args.vs}", not args.no_cli,
+                                       args.threads)
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)],
+                           check=False, capture_output=True)
+    cols["now"] = _run_child(ROOT / "src", "working tree", not args.no_cli, args.threads)
+    names = list(cols)
+    print(f"\n{'figure':36s} {'target':>9s} " + " ".join(f"{n[:10]:>10s}" for n in names))
+    for key, (target, unit, _) in TARGETS.items():
+        vals = [cols[n].get(key) for n in names]
+        print(f"{key:36s} {_fmt(target):>9s} " + " ".join(f"{_fmt(v):>10s}" for v in vals)
+              + f"  {unit}")
+    print("load average (1 min) before/after: "
+          + "; ".join(f"{n}: {cols[n]['load_before']:.1f}/{cols[n]['load_after']:.1f}"
+                      for n in names))
+    write_results("bench_speed", {"targets": {k: v[0] for k, v in TARGETS.items()},
+                                  "columns": cols})
+
+
+if __name__ == "__main__":
+    main()
