@@ -569,7 +569,7 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
     ts = float(designs[controllers[0]].ts)
     for b in batches:
         say(f"simulating {len(b.jobs)} runs x {b.n_max * ts:g} s in one batch (compiling the "
-            "loop first, ~30-60 s, unless compile_scenarios did)")
+            "loop first, ~10-30 s, unless compile_scenarios did)")
         t0 = time.perf_counter()
         res = b.loop.run(params, b.bp, b.x0, b.exo, batched=True, check=False)
         say(f"simulated in {time.perf_counter() - t0:.1f} s; post-processing: end effector, "
