@@ -46,3 +46,52 @@ def write_results(name: str, out: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=2))
     print(f"wrote {path}")
+
+
+def compile_stages(jitted, *args, **kw):
+    """Compile ``jitted`` for these arguments stage by stage: ``(row, compiled)`` with the
+    row's trace, lower and XLA seconds, their total and the lowered program's size (StableHLO
+    operations, text length), and the compiled program (call it with ``args``)."""
+    t0 = time.perf_counter()
+    traced = jitted.trace(*args, **kw)
+    t1 = time.perf_counter()
+    lowered = traced.lower()
+    t2 = time.perf_counter()
+    compiled = lowered.compile()
+    t3 = time.perf_counter()
+    text = lowered.as_text()
+    ops = sum(1 for line in text.splitlines() if " = " in line and '"' not in line[:4])
+    return ({"trace_s": t1 - t0, "lower_s": t2 - t1, "xla_s": t3 - t2, "total_s": t3 - t0,
+             "hlo_ops": ops, "hlo_chars": len(text)}, compiled)
+
+
+def scenario2_loop(name: str, batch: int, vehicles: bool = False):
+    """Controller ``name``'s closed loop (its cached design) and its inputs for scenario 2
+    (60 s, seed 0, noise on): ``(loop, args, kwargs, n_samples)`` for ``loop._run(*args,
+    **kwargs)``; ``batch`` runs (1: a single run), with one vehicle per run if ``vehicles``."""
+    import jax
+    import numpy as np
+
+    from tandemarm.params import load_params
+    from tandemarm.sim import scenarios as scn
+    from tandemarm.sim.closed_loop import stack_params
+    from tandemarm.sim.controllers import controller, designs_for
+
+    p = load_params()
+    design = designs_for((name,), p, "ours", None)[name]
+    ctrl = controller(name)
+    loop = ctrl.loop(float(design.ts), 0, None)
+    sc = scn.build_scenario("2", p, ts=float(design.ts), seed=0)
+    run = sc.runs[0]
+    n = run.p_ref.shape[0]
+    exo1 = scn.scenario_signals("2", 0, run, p, np.zeros(3), n, 0, True)
+    bp1 = ctrl.block_params(design)
+    x01 = np.asarray(design.x_trim, float)
+    if batch == 1:
+        exo, x0 = loop._inputs(x01, exo1, False)[:2]
+        return loop, (p, bp1, x0, exo), {"batched": False, "batch_params": False}, n
+    exo = {k: np.repeat(v[None], batch, 0) for k, v in exo1.items()}
+    exo_j, x0 = loop._inputs(np.repeat(x01[None], batch, 0), exo, True)[:2]
+    params = stack_params([p] * batch) if vehicles else p
+    bp = jax.tree.map(lambda a: np.repeat(np.asarray(a)[None], batch, 0), bp1)
+    return loop, (params, bp, x0, exo_j), {"batched": True, "batch_params": vehicles}, n

@@ -35,7 +35,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import limit_threads, write_results
+from _common import compile_stages, limit_threads, scenario2_loop, write_results
 
 limit_threads(sys.argv)
 
@@ -60,48 +60,6 @@ TARGETS = {
 
 
 # ------------------------------------------------------------------ the child's measurements
-def _stages(jitted, *args, **kw) -> dict[str, float]:
-    t0 = time.perf_counter()
-    traced = jitted.trace(*args, **kw)
-    t1 = time.perf_counter()
-    lowered = traced.lower()
-    t2 = time.perf_counter()
-    compiled = lowered.compile()
-    t3 = time.perf_counter()
-    ops = sum(1 for line in lowered.as_text().splitlines() if " = " in line)
-    return {"trace_s": t1 - t0, "lower_s": t2 - t1, "xla_s": t3 - t2, "total_s": t3 - t0,
-            "hlo_ops": ops, "compiled": compiled}
-
-
-def _loop_case(name: str, batch: int):
-    """The loop of controller ``name`` and its inputs for scenario 2 (60 s), ``batch`` runs
-    (1: a single run)."""
-    import jax
-    import numpy as np
-
-    from tandemarm.params import load_params
-    from tandemarm.sim import scenarios as scn
-    from tandemarm.sim.controllers import controller, designs_for
-
-    p = load_params()
-    design = designs_for((name,), p, "ours", None)[name]
-    ctrl = controller(name)
-    loop = ctrl.loop(float(design.ts), 0, None)
-    sc = scn.build_scenario("2", p, ts=float(design.ts), seed=0)
-    run = sc.runs[0]
-    n = run.p_ref.shape[0]
-    exo1 = scn.scenario_signals("2", 0, run, p, np.zeros(3), n, 0, True)
-    bp1 = ctrl.block_params(design)
-    x01 = np.asarray(design.x_trim, float)
-    if batch == 1:
-        exo, x0 = loop._inputs(x01, exo1, False)[:2]
-        return loop, (p, bp1, x0, exo), {"batched": False}, n
-    exo = {k: np.repeat(v[None], batch, 0) for k, v in exo1.items()}
-    exo_j, x0 = loop._inputs(np.repeat(x01[None], batch, 0), exo, True)[:2]
-    bp = jax.tree.map(lambda a: np.repeat(np.asarray(a)[None], batch, 0), bp1)
-    return loop, (p, bp, x0, exo_j), {"batched": True}, n
-
-
 def _best(fn, repeat: int = 3) -> float:
     import jax
 
@@ -177,22 +135,20 @@ def child(out: Path, cli: bool) -> None:
     res: dict[str, float] = {"load_before": os.getloadavg()[0]}
     for name, batch, key in (("bc", 1, "bc_single"), ("bc", 16, "bc_batch16"),
                              ("wbc", 1, "wbc_single")):
-        loop, args, kw, n = _loop_case(name, batch)
-        st = _stages(loop._run, *args, **kw)
+        loop, args, kw, n = scenario2_loop(name, batch)
+        st, compiled = compile_stages(loop._run, *args, **kw)
         res[f"compile_{key}_s"] = st["total_s"]
         res[f"compile_{key}_xla_s"] = st["xla_s"]
         res[f"hlo_ops_{key}"] = st["hlo_ops"]
         print(f"    compile {key}: {st['total_s']:.1f} s ({st['hlo_ops']} ops)", flush=True)
         if key == "bc_single":
-            compiled = st["compiled"]
             t = _best(lambda c=compiled, a=args: c(*a))
             res["run_bc_single_us_per_sample"] = t / n * 1e6
             res["run_bc_single_real_time_x"] = n * float(loop.ts) / t
         if key == "bc_batch16":
-            compiled = st["compiled"]
             t = _best(lambda c=compiled, a=args: c(*a))
             res["run_bc_batch16_us_per_run_sample"] = t / (n * batch) * 1e6
-    loop, args, kw, n = _loop_case("bc", 64)
+    loop, args, kw, n = scenario2_loop("bc", 64)
     jax.block_until_ready(loop._run(*args, **kw))
     t = _best(lambda: loop._run(*args, **kw))
     res["run_bc_batch64_us_per_run_sample"] = t / (n * 64) * 1e6
