@@ -41,7 +41,8 @@ limit_threads(sys.argv)
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: figure → (target, unit, better direction); issue 16.
+#: figure → (target or None, unit, which way is better); issue 16. The table says of the
+#: working tree's value whether it meets the target.
 TARGETS = {
     "compile_bc_single_s": (10.0, "s", "lower"),
     "compile_bc_batch16_s": (None, "s", "lower"),
@@ -206,10 +207,14 @@ def main() -> None:
     cols["now"] = _run_child(ROOT / "src", "working tree", not args.no_cli, args.threads)
     names = list(cols)
     print(f"\n{'figure':36s} {'target':>9s} " + " ".join(f"{n[:10]:>10s}" for n in names))
-    for key, (target, unit, _) in TARGETS.items():
+    for key, (target, unit, better) in TARGETS.items():
         vals = [cols[n].get(key) for n in names]
+        now = vals[-1]
+        verdict = ("" if target is None or now is None else
+                   "  met" if (now <= target if better == "lower" else now >= target)
+                   else "  NOT met")
         print(f"{key:36s} {_fmt(target):>9s} " + " ".join(f"{_fmt(v):>10s}" for v in vals)
-              + f"  {unit}")
+              + f"  {unit}{verdict}")
     print("load average (1 min) before/after: "
           + "; ".join(f"{n}: {cols[n]['load_before']:.1f}/{cols[n]['load_after']:.1f}"
                       for n in names))

@@ -227,7 +227,6 @@ def require_flyable(params: Params) -> Trim:
     return tr
 
 
-
 #: The source files whose code decides a trim: a cached trim is keyed by their content.
 _TRIM_SOURCES = ("trim.py", "params.py", "model/plant.py", "model/ducted_fan.py",
                  "model/vanes.py", "model/multibody.py", "model/actuators.py",

@@ -59,8 +59,9 @@ def rk4_step(f: Callable[[Array, Array], Array], x: Array, u: Array, dt: float) 
 
     The four stages are one loop over a single traced evaluation of ``f`` (``lax.fori_loop``
     with static bounds, so ``jvp``/``grad``/``vmap`` go through it), not four inlined copies:
-    the closed loop's program is 3× smaller and compiles 2–3.6× faster, and it runs faster
-    too, single and batched (docs/simulation.md, "Speed"). The loop carries the last stage
+    the closed loop's program is 3× smaller and compiles 2–3.6× faster; a single run (one
+    function) runs 1.2–1.4× faster, a batch of 16 as fast, larger batches (kernel by kernel)
+    15–45 % slower (docs/simulation.md, "Speed"). The loop carries the last stage
     and the weighted sum, which it adds in the order of the written formula (0 + k1 + 2k2 +
     2k3 + k4); stage 1 is evaluated at x + 0·0 = x exactly.
     """
