@@ -11,7 +11,9 @@ columns come from one run, as the machine's speed moves 2× within a session. Ea
   lower and XLA seconds and the program's StableHLO size (BC single run, BC batch of 16,
   WBC single run);
 * **run** after compilation, best of 3: µs per sample of a single BC run (and its real-time
-  factor), µs per run-sample of BC batches of 16 and 64;
+  factor), µs per run-sample of BC batches of 16 and 64; where a single run's sample goes:
+  the same run with a trivial plant, and one evaluation of the loop's plant right-hand side
+  in a scan (with and without the gripper force's entry);
 * **plant**: one RK4 step with aerodynamics (the path ``simulate`` uses, 10 ms), single and
   vmapped over 256 trajectories, µs per trajectory-step;
 * **CLI** (unless ``--no-cli``): ``tandemarm scenario 1 --controller bc`` wall seconds with
@@ -53,6 +55,9 @@ TARGETS = {
     "run_bc_single_real_time_x": (1000.0, "×", "higher"),
     "run_bc_batch16_us_per_run_sample": (5.0, "µs", "lower"),
     "run_bc_batch64_us_per_run_sample": (None, "µs", "lower"),
+    "run_bc_single_trivial_plant_us_per_sample": (None, "µs", "lower"),
+    "loop_rhs_us_per_eval": (None, "µs", "lower"),
+    "loop_rhs_no_gripper_force_us_per_eval": (None, "µs", "lower"),
     "plant_rk4_single_us": (None, "µs", "lower"),
     "plant_rk4_batch256_us_per_traj": (None, "µs", "lower"),
     "cli_scenario1_cold_cache_s": (20.0, "s", "lower"),
@@ -102,6 +107,44 @@ def _plant_rk4() -> dict[str, float]:
             "plant_rk4_batch256_us_per_traj": tb / (nb * b) * 1e6}
 
 
+def _where_the_sample_goes(loop, args, kw, n: int) -> dict[str, float]:
+    """The single BC run with the plant replaced by a trivial right-hand side (what the
+    controller, sensors and the recorded row cost), and one evaluation of the loop's own
+    plant right-hand side (block solve, at the hover trim) in a scan of 4,000, with and
+    without the gripper force's entry (zero)."""
+    import jax
+    import jax.numpy as jnp
+
+    from tandemarm.model.multibody import link_inertias
+    from tandemarm.model.plant import mixer
+    from tandemarm.trim import hover_trim
+
+    loop._plant_rhs = lambda params, bparams, solver: (lambda x, held: 1e-3 * jnp.tanh(x))
+    try:  # a fresh jit of the loop, traced with the trivial plant
+        # (a new function: a jit of the bound method would find the real plant's trace)
+        run = jax.jit(lambda *a, **k: loop._run_batch(*a, **k),
+                      static_argnames=("batched", "batch_params"))
+        jax.block_until_ready(run(*args, **kw))
+        t = _best(lambda: run(*args, **kw))
+    finally:
+        del loop._plant_rhs
+    out = {"run_bc_single_trivial_plant_us_per_sample": t / n * 1e6}
+    p = args[0]
+    tr = hover_trim(p)
+    om, de = mixer(p, jnp.asarray(tr.ub))
+    f = loop._plant_rhs(p, {}, "blocks")
+    base = (om, de, jnp.asarray(tr.joint_torque), jnp.zeros(3), link_inertias(p.arm, 0.0))
+    m = 4000
+    for key, held in (("loop_rhs_us_per_eval", (*base, jnp.zeros(3))),
+                      ("loop_rhs_no_gripper_force_us_per_eval", base)):
+        scan = jax.jit(lambda x0, h=held: jax.lax.scan(
+            lambda x, _: (x + 1e-6 * f(x, h), None), x0, None, length=m)[0])
+        x0 = jnp.asarray(tr.x)
+        jax.block_until_ready(scan(x0))
+        out[key] = _best(lambda s=scan, x=x0: s(x)) / m * 1e6
+    return out
+
+
 def _cli(tmp: Path, env_base: dict) -> dict[str, float]:
     cache = tmp / "cache"
     designs = Path(os.environ.get("TANDEMARM_CACHE", Path.home() / ".cache" / "tandemarm" /
@@ -146,6 +189,7 @@ def child(out: Path, cli: bool) -> None:
             t = _best(lambda c=compiled, a=args: c(*a))
             res["run_bc_single_us_per_sample"] = t / n * 1e6
             res["run_bc_single_real_time_x"] = n * float(loop.ts) / t
+            res.update(_where_the_sample_goes(loop, args, kw, n))
         if key == "bc_batch16":
             t = _best(lambda c=compiled, a=args: c(*a))
             res["run_bc_batch16_us_per_run_sample"] = t / (n * batch) * 1e6
