@@ -238,8 +238,10 @@ def _cmd_targets(args: argparse.Namespace) -> int:
                + "".join(f" --wbc-gain {g}" for g in (args.wbc_gain or []))
                + (" --robustness" if args.robustness else ""))
     # --out is not a file: checked by the parser
+    workers = min(os.cpu_count() or 1, 4) if args.workers is None else args.workers
     stages.targets(params, Path(args.out), seeds, controllers, names=names,
-                   corners=args.robustness, designs=designs, command=command)
+                   corners=args.robustness, designs=designs, workers=workers,
+                   config=args.config, command=command)
     return 0
 
 
@@ -419,6 +421,9 @@ def _parser() -> argparse.ArgumentParser:
                         "±10 %% and k_t, k_duct ±20 %% (seed 0)")
     p.add_argument("--scenarios", default="all",
                    help="scenarios to fly, comma-separated (default all)")
+    p.add_argument("--workers", type=_non_negative_int, default=None,
+                   help="worker processes of the local Dask cluster the campaigns fly on "
+                        "(default: one per core, at most 4; 0: fly in this process)")
     _flight_options(p, "out/targets")
     p.set_defaults(fn=_cmd_targets)
     p = sub.add_parser("campaign", help="Monte Carlo campaigns: a mission flown over drawn "

@@ -90,7 +90,7 @@ DEFAULT_IGNORED_KEYS: frozenset[str] = frozenset({
     "time_s",
     # audit/audit.json calibration.seconds: CalibrationResult.seconds, perf_counter() around
     # the grey-box calibration (calibrate.py); targets.json "seconds": perf_counter() around
-    # run_targets (sim/targets.py)
+    # run_targets (campaign/targets.py)
     "seconds",
     # `tandemarm identify`'s result: the dict of its stages' perf_counter() durations
     # (setup_s, flights_s, frf_s, fit_s, validation_s; ident/pipeline.py)

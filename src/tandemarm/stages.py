@@ -47,7 +47,7 @@ from tandemarm.sim.figures import write_figures
 from tandemarm.sim.io import save_results
 from tandemarm.sim.report import render_markdown
 from tandemarm.sim.scenarios import SCENARIOS
-from tandemarm.sim.targets import CORNERS, render_targets, run_targets
+from tandemarm.sim.targets import CORNERS, render_targets
 from tandemarm.sim.wbc_analysis import linear_loop, margins
 from tandemarm.trim import hover_trim, require_flyable
 
@@ -365,24 +365,34 @@ def identify(params: Params, out: Path, *, seed: int = 0, say: Say | None = None
 
 def targets(params: Params, out: Path, seeds: Sequence[int], controllers: Sequence[str], *,
             names: Sequence[str], corners: bool = False, designs: Mapping[str, Any] | None = None,
-            command: str = "", say: Say | None = None) -> dict:
+            workers: int = 2, config: str | None = None, command: str = "",
+            say: Say | None = None) -> dict:
     """The whole-body controller's targets over ``seeds`` (and, with ``corners``, every
-    model-error corner) → ``out/targets.md``, ``targets.json`` and every run's metrics in
-    ``targets_metrics.json``; ``command`` is the command line quoted in the Markdown.
-    Returns :func:`tandemarm.sim.targets.run_targets`' result."""
+    model-error corner), flown as campaigns (:mod:`tandemarm.campaign.targets`, their
+    directories under ``out/campaigns/``: rerun, a killed run resumes) → ``out/targets.md``
+    and ``targets.json``; ``command`` is the command line quoted in the Markdown. Returns
+    :func:`tandemarm.campaign.targets.run_targets`' result."""
+    from tandemarm.campaign.targets import run_targets  # lazy: Dask, only for campaigns
+
     say = _say(say)
     out = Path(out)
     require_flyable(params)  # an impossible trim stops here, not after minutes
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    res = run_targets(list(seeds), tuple(controllers), params, corners=corners,
-                      names=list(names), designs=designs,
+    res = run_targets(list(seeds), tuple(controllers), params, out, corners=corners,
+                      names=list(names), designs=designs, workers=workers, config=config,
                       progress=lambda s: say(f"[{time.perf_counter() - t0:6.1f} s] {s}"))
     flown = ("every scenario" if list(names) == list(SCENARIOS)
              else f"scenarios {','.join(names)}")
     lines = [f"# Targets of the whole-body controller over seeds {_seed_text(seeds)}", "",
              f"`{command}`; {flown}, sensor noise on; {res['seconds']:.0f} s on "
-             f"{os.cpu_count()} cores.", ""]
+             f"{os.cpu_count()} cores ({workers or 'no'} worker processes). Flown as "
+             f"campaigns, one per mission (their rows: `campaigns/*/runs.parquet`); a "
+             "mission with several runs (scenario 1's four steps, 4's three pushes) counts "
+             "once in the lost runs.", ""]
+    if res["errors"]:
+        lines += [f"{res['errors']} run(s) could not be flown (the rows' `error` column) and "
+                  "are left out of the figures.", ""]
     lines += render_targets(res["seeds"])
     if corners and res.get("corners"):
         lines += ["", "## Model errors (seed 0, the nominal design on each perturbed vehicle)",
@@ -394,13 +404,10 @@ def targets(params: Params, out: Path, seeds: Sequence[int], controllers: Sequen
         lines += render_targets(vals, over="corner")
     md = "\n".join(lines) + "\n"
     write_text(out / "targets.md", md)
-    write_json(out / "targets.json", {k: v for k, v in res.items() if k != "metrics"},
-               indent=1)
-    # every run's metrics, so the table can be re-derived without flying again
-    write_json(out / "targets_metrics.json", res["metrics"], indent=None)
+    write_json(out / "targets.json", res, indent=1)
     say(md)
-    say(f"wrote {out / 'targets.md'}, {out / 'targets.json'} and "
-        f"{out / 'targets_metrics.json'}")
+    say(f"wrote {out / 'targets.md'} and {out / 'targets.json'}; the campaigns' rows in "
+        f"{out / 'campaigns'}")
     return res
 
 

@@ -2,32 +2,28 @@
 
 :data:`TARGETS` lists each figure of merit, where it comes from in a scenario's metrics
 (:func:`tandemarm.sim.metrics.scenario_metrics`) and its bound. :func:`target_values` reads
-them off one run of the scenarios; :func:`run_targets` flies every scenario over a range of
-seeds (sensor noise on, as the targets require) and, optionally, over the corners of a box
-of model errors (the controllers keep their nominal design: the plant is what is wrong);
-:func:`render_targets` writes the table: per controller the median over the seeds and the
-worst seed, and whether the median meets the bound (``tandemarm targets``, docs/simulation.md).
+them off one run of the scenarios (``reproduce``'s seed-0 table); :data:`CORNERS` is the box
+of model errors of the robustness check (the controllers keep their nominal design: the plant
+is what is wrong); :func:`render_targets` writes the table: per controller the median over the
+seeds and the worst seed, and whether the median meets the bound. Flying the targets over
+seeds and corners is :mod:`tandemarm.campaign.targets`' (``tandemarm targets``, as campaigns;
+docs/simulation.md).
 """
 
 from __future__ import annotations
 
-import itertools
 import math
-import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from tandemarm.params import load_params, to_dict
-from tandemarm.sim.controllers import CONTROLLERS, designs_for
+from tandemarm.params import to_dict
+from tandemarm.sim.controllers import CONTROLLERS
 from tandemarm.sim.metrics import get_nested, lost_runs
-from tandemarm.sim.scenarios import SCENARIOS, run_scenarios
-from tandemarm.trim import hover_trim
 
-__all__ = ["CORNERS", "TARGETS", "Target", "corner_params", "render_targets", "run_targets",
-           "target_values"]
+__all__ = ["CORNERS", "TARGETS", "Target", "corner_params", "render_targets", "target_values"]
 
 
 @dataclass(frozen=True)
@@ -213,62 +209,3 @@ def corner_params(params, signs: Mapping[str, int]):
         group, field = name.split(".")
         over[name] = (np.asarray(raw[group][field]) * (1.0 + s * rel)).tolist()
     return params.replace(**over) if over else params
-
-
-def run_targets(seeds: Sequence[int], controllers: Sequence[str], params=None, *,
-                names: Sequence[str] | None = None, corners: bool = False,
-                corner_seed: int = 0, corner_controllers: Sequence[str] = ("wbc",),
-                designs: Mapping[str, Any] | None = None,
-                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Fly every scenario with sensor noise for each seed (3.3 also in moderate turbulence,
-    reported without a bound), and optionally every corner of
-    :data:`CORNERS` (seed ``corner_seed``, ``corner_controllers``, each vehicle starting from
-    its own hover trim, the controllers designed on the nominal model). ``designs`` (by
-    controller name) replaces the default design of those given.
-
-    Returns
-    -------
-    dict
-        ``"seeds"``: {controller: [values per seed]}; ``"metrics"``: {seed: {scenario:
-        metrics}}; ``"corners"``: [{"signs", "values": {controller: values}}] when asked;
-        ``"seconds"``.
-    """
-    t0 = time.perf_counter()
-    say = progress or (lambda s: None)
-    params = load_params() if params is None else params
-    names = tuple(SCENARIOS if names is None else names)
-    designs = designs_for(tuple(controllers), params, "ours", designs, progress=say)
-    per_seed: dict[str, list[dict[str, float]]] = {c: [] for c in controllers}
-    metrics: dict[int, dict[str, Any]] = {}
-    for k, seed in enumerate(seeds):
-        t1 = time.perf_counter()
-        res = run_scenarios(names, params, controllers=controllers, seed=int(seed),
-                            noise=True, designs=designs)
-        metrics[int(seed)] = {n: r.metrics for n, r in res.items()}
-        if "3.3" in names:  # moderate turbulence: flown and reported (issue 13)
-            mod = run_scenarios(["3.3"], params, controllers=controllers, seed=int(seed),
-                                noise=True, designs=designs, gust="moderate")
-            metrics[int(seed)]["3.3 moderate"] = mod["3.3"].metrics
-        for c in controllers:
-            per_seed[c].append(target_values(metrics[int(seed)], c))
-        say(f"seed {seed}: {k + 1}/{len(seeds)} done in {time.perf_counter() - t1:.1f} s "
-            f"({(time.perf_counter() - t0) / (k + 1) * (len(seeds) - k - 1):.0f} s left)")
-    out: dict[str, Any] = {"seeds": per_seed, "metrics": metrics, "seed_list": list(seeds)}
-    if corners:
-        rows = []
-        keys = list(CORNERS)
-        combos = list(itertools.product((-1, 1), repeat=len(keys)))
-        for k, signs in enumerate(combos):
-            t1 = time.perf_counter()
-            sg = dict(zip(keys, signs, strict=True))
-            p = corner_params(params, sg)
-            x0 = np.asarray(hover_trim(p).x, float)
-            res = run_scenarios(names, p, controllers=corner_controllers, seed=corner_seed,
-                                noise=True, designs=designs, x0=x0)
-            m = {n: r.metrics for n, r in res.items()}
-            rows.append({"signs": sg, "values": {c: target_values(m, c)
-                                                 for c in corner_controllers}})
-            say(f"corner {k + 1}/{len(combos)} {sg} in {time.perf_counter() - t1:.1f} s")
-        out["corners"] = rows
-    out["seconds"] = time.perf_counter() - t0
-    return out
