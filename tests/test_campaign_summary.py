@@ -98,7 +98,8 @@ def test_statistics_against_numpy_and_errored_rows_left_out(tmp_path):
     # the mission's metrics only: scenario 2 defines no gripper error nor step times
     assert set(t["metrics"]) == {"rmse_x_m", "rmse_y_m", "rmse_z_m", "rmse_psi_deg",
                                  "sat_rotor_s", "sat_vane_s", "sat_joint_s",
-                                 "attitude_max_deg", "gust_side_max_m_s", "governor_share"}
+                                 "attitude_max_deg", "gust_side_max_m_s", "gust_side_rms_m_s",
+                                 "governor_share"}
     bc = t["controllers"]["bc"]
     assert (bc["rows"], bc["flown"], bc["errored"], bc["lost"], bc["diverged"]) == (
         200, 188, 12, 7, 1)

@@ -157,6 +157,8 @@ def row_values(metrics: dict[str, Any], c: str, sc: Scenario, ok: Sequence[np.nd
     out["attitude_max_deg"] = largest(m["attitude_max_deg"] for m in lim)
     out["gust_side_max_m_s"] = largest([r["wind"]["max_side_m_s"] for r in rs if "wind" in r]
                                        or [0.0])
+    out["gust_side_rms_m_s"] = largest([r["wind"]["rms_side_m_s"] for r in rs if "wind" in r]
+                                       or [0.0])
     out["governor_share"] = largest(m.get("governor_reshaped_fraction", 0.0) for m in lim)
     lost = [m["lost_control_at_s"] for m in lim if m["lost_control"]]
     out["lost"] = bool(lost)

@@ -69,6 +69,7 @@ METRICS = (
     Metric("sat_joint_s", "s", "time with a joint torque at its limit"),
     Metric("attitude_max_deg", "deg", "largest roll or pitch"),
     Metric("gust_side_max_m_s", "m/s", "largest gust across the heading (0 in calm air)"),
+    Metric("gust_side_rms_m_s", "m/s", "RMS of the gust across the heading (0 in calm air)"),
     Metric("governor_share", "-", "share of samples whose joint reference the posture "
            "governor reshaped (0 for controllers without one)"),
 )
