@@ -176,11 +176,23 @@ def run_targets(seeds: Sequence[int], controllers: Sequence[str], params: Params
     root = Path(out) / "campaigns"
     dirs: list[str] = []
     errors = 0
+    cluster = None
+    if workers:
+        # one local cluster for every campaign: its workers keep their compiled loops from
+        # one campaign to the next (a batch shape of one mission serves another of the same
+        # length), instead of a cluster started, and every loop compiled again, per mission
+        from dask.distributed import LocalCluster
+
+        say(f"starting a local Dask cluster of {workers} worker process"
+            f"{'es' if workers > 1 else ''} (one thread each) for the campaigns")
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
 
     def fly(camp: Campaign, slug: str, batch: int) -> list[dict[str, Any]]:
         nonlocal errors
         d = root / f"{slug}-{camp.digest[:10]}"
-        run_campaign(camp, d, workers=workers, batch_size=batch,
+        run_campaign(camp, d, workers=0, batch_size=batch,
+                     scheduler=None if cluster is None else cluster.scheduler_address,
                      designs={c: designs[c] for c in camp.controllers},
                      progress=lambda s: say(f"{slug}: {s}"))
         dirs.append(str(d))
@@ -188,6 +200,22 @@ def run_targets(seeds: Sequence[int], controllers: Sequence[str], params: Params
         errors += sum(bool(r["error"]) for r in rows)
         return rows
 
+    try:
+        res = _fly_all(fly, seeds, labels, controllers, corners, corner_seed,
+                       corner_controllers, params, config)
+    finally:
+        if cluster is not None:
+            cluster.close()
+    res["campaigns"] = dirs
+    res["errors"] = errors
+    res["seconds"] = time.perf_counter() - t0
+    return res
+
+
+def _fly_all(fly, seeds, labels, controllers, corners, corner_seed, corner_controllers,
+             params, config) -> dict[str, Any]:
+    """:func:`run_targets`' campaigns, each flown by ``fly(campaign, slug, batch_size)``
+    (which returns its rows); the per-seed and per-corner figures."""
     # one batch per controller and mission where the range allows (one compiled shape)
     seed_rows: dict[str, list[dict[str, Any]]] = {lab: [] for lab in labels}
     offset = 0
@@ -212,7 +240,4 @@ def run_targets(seeds: Sequence[int], controllers: Sequence[str], params: Params
         res["corners"] = [{"draw": dict(any_camp.draw(i).values),
                            "values": {c: vals[c][i] for c in corner_controllers}}
                           for i in range(any_camp.runs)]
-    res["campaigns"] = dirs
-    res["errors"] = errors
-    res["seconds"] = time.perf_counter() - t0
     return res
