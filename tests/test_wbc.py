@@ -292,10 +292,12 @@ def test_feedforward_cancels_the_arm_wrench(params):
     default posture, 10 s, no noise, no wind) with the disturbance observer off, so only the
     model-based feedforward can act: with the arm's motion in the whole-body inverse dynamics
     the vehicle's altitude deviation falls by more than 2.5x and the lateral one and the roll
-    by more than a quarter. (Measured 0.93 against 3.5 mm, 34 against 59 mm, 4.5 against
-    6.3 deg. The altitude is met through the thrust at once; the lateral reaction can only be
+    by more than a quarter. (Measured 1.6 against 26.8 mm, 47 against 476 mm, 5.3 against
+    15.5 deg. The altitude is met through the thrust at once; the lateral reaction can only be
     met by tilting the thrust, through the attitude loop's lag, so there the cancellation is
-    partial: docs/wbc.md, "Arm feedforward".)"""
+    partial: docs/wbc.md, "Arm feedforward".) The arm follows its reference to 0.01 rad with
+    the feedforward, and to 0.02 rad without it, the vehicle then rolling by 15 deg under it
+    (measured 0.0074 and 0.0138 rad)."""
     from tandemarm.sim.wbc_loop import wbc_block_params, wbc_loop
 
     ts, n = 0.01, 1000
@@ -324,7 +326,7 @@ def test_feedforward_cancels_the_arm_wrench(params):
     dev = []
     for i in range(2):
         x = res.x[i][:-1]
-        assert np.abs(x[:, 12:15] - q).max() < 0.01  # the arm follows its reference
+        assert np.abs(x[:, 12:15] - q).max() < (0.01, 0.02)[i]  # the arm follows
         dev.append((np.abs(x[:, 1] - p_ref[:, 1]).max(), np.abs(x[:, 2] - p_ref[:, 2]).max(),
                     np.abs(x[:, 3] - x0s[i][3]).max()))
     (y_ff, z_ff, r_ff), (y_no, z_no, r_no) = dev
@@ -350,19 +352,16 @@ def test_wbc_beats_bc_on_3_1_with_noise(params):
 @pytest.mark.slow
 def test_margins_on_the_design_model(params, design):
     """Disk margins of the sampled loop broken at every plant input, on the central-
-    difference design model, both arm modes, and the closed loop stable. The issue's target
-    is 6 dB / 45°: task mode meets it on every input; joint mode has 5.7 dB / 35° on the roll
-    input and 6.4 dB / 39° on the shoulder torque (docs/wbc.md, "The design model and the
-    margins"): this holds those values as a floor, not the target."""
+    difference design model, both arm modes, and the closed loop stable: the issue's
+    6 dB / 45° on every input (docs/wbc.md, "The design model and the margins")."""
     from tandemarm.sim.wbc_analysis import linear_loop, margins
 
     for mode in ("joint", "task"):
         m = margins(linear_loop(params, design, mode=mode))
         assert m["closed_loop_stable"]
         for name, ch in m["channels"].items():
-            gm, pm = (6.0, 45.0) if mode == "task" else (5.0, 30.0)
-            assert ch["disk_gm_db"] >= gm, (mode, name, ch)
-            assert ch["disk_pm_deg"] >= pm, (mode, name, ch)
+            assert ch["disk_gm_db"] >= 6.0, (mode, name, ch)
+            assert ch["disk_pm_deg"] >= 45.0, (mode, name, ch)
 
 
 def test_targets_table_reports_median_worst_and_verdict():

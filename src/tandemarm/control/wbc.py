@@ -31,7 +31,8 @@ field (docs/wbc.md has the derivations and the measured results):
    always brake with the roll authority the vanes have left after the feedforward (with the
    desired angles' rate from the references' jerk as feedforward), the rate error → ω̇_des.
    The moments use the acceleration the vehicle will have: in the body's x and y a blend
-   (``lateral_accel_share``) of the measured one and v̇_des.
+   of the measured one and v̇_des (``lateral_accel_share_task`` = 0.5 in task mode, where
+   the gusts are; ``lateral_accel_share`` = 0, v̇_des alone, in joint mode).
 8. **Stall-aware allocation** (:mod:`tandemarm.control.allocation`): rotors by the exact
    hover thrust law, vanes inside the unstalled window of their polar.
 9. **Gripper in the earth frame**: in task mode the arm's joint reference is the inverse
@@ -112,7 +113,7 @@ class WbcGains:
     roll_max_deg: float = 15.0  # roll command bound (the vanes' authority, docs/wbc.md)
     pitch_max_deg: float = 25.0  # pitch command bound
     integral_max: float = 2.0  # m/s² (position) and rad/s² (heading): |K_i ∫e| bound
-    arm_omega: float = 15.0  # joint mode
+    arm_omega: float = 13.0  # joint mode (15: the shoulder's disk margin 44.6°; docs/wbc.md)
     arm_omega_task: float = 15.0  # task mode (20: scenario 4's push met, 3.3 worse; docs/wbc.md)
     arm_omega_contact: float = 20.0  # task mode under a contact the joint observer sees
     contact_torque: float = 0.3  # N m, the observer's torque at which it is fully raised:
@@ -133,9 +134,12 @@ class WbcGains:
     governor_tau: float = 2.0  # s, low-pass of that thrust (the hover's, not a manoeuvre's)
     wind_aware: bool = True  # the vane window follows the observer's lateral airspeed
     arm_feedforward: bool = True  # the arm's motion in the whole-body RNEA (off: arm at rest)
-    lateral_accel_share: float = 0.5  # measured (1) or desired (0) lateral accel. in the moments
+    lateral_accel_share: float = 0.0  # joint mode: measured (1) or desired (0) lateral
+    #   acceleration in the moments (0: joint mode's margins met, docs/wbc.md)
+    lateral_accel_share_task: float = 0.5  # the same in task mode (0 loses the vehicle in
+    #   light turbulence, 1 costs roll margin; docs/wbc.md)
     lateral_accel_filtered: bool = False  # joint mode: the measured share low-passed
-    #   (tau_base_accel; true: joint mode's margins met, a robustness corner lost; docs/wbc.md)
+    #   (tau_base_accel; no effect while lateral_accel_share = 0)
     lateral_accel_filtered_task: bool = False  # the same in task mode
     observer: bool = True  # the disturbance observer's estimate is used (off: zero)
     # heading into the wind (task mode): the heading that puts the least of the wind's and
@@ -382,7 +386,8 @@ class WbcParams(NamedTuple):
     a_gov: Array
     wind_aware: Array
     arm_ff: Array  # 1: the arm's motion enters the vehicle's inverse dynamics
-    lat_share: Array  # weight of the measured lateral acceleration in the moments
+    lat_share: Array  # weight of the measured lateral acceleration in the moments, joint mode
+    lat_share_task: Array  # the same in task mode
     lat_filt: Array  # 1: that measured acceleration low-passed (τ_base_accel), joint mode
     lat_filt_task: Array  # the same in task mode
     dob_on: Array  # 1: the disturbance observer's estimate is used
@@ -438,6 +443,7 @@ def wbc_params(design: WbcDesign) -> WbcParams:
         a_gov=coef(g.governor_tau),
         wind_aware=f(1.0 if g.wind_aware else 0.0),
         arm_ff=f(1.0 if g.arm_feedforward else 0.0), lat_share=f(g.lateral_accel_share),
+        lat_share_task=f(g.lateral_accel_share_task),
         lat_filt=f(1.0 if g.lateral_accel_filtered else 0.0),
         lat_filt_task=f(1.0 if g.lateral_accel_filtered_task else 0.0),
         dob_on=f(1.0 if g.observer else 0.0),
@@ -690,7 +696,8 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     # and lost the vehicle in light turbulence)
     lf = jnp.where(task, wp.lat_filt_task, wp.lat_filt)
     a_lat = lf * acc_f[0:2] + (1.0 - lf) * acc[0:2]
-    vdot_exp = jnp.concatenate([wp.lat_share * a_lat + (1.0 - wp.lat_share) * jnp.clip(
+    ls = jnp.where(task, wp.lat_share_task, wp.lat_share)
+    vdot_exp = jnp.concatenate([ls * a_lat + (1.0 - ls) * jnp.clip(
         vdot_des[0:2], -g * jnp.tan(wp.pitch_max), g * jnp.tan(wp.pitch_max)), vdot_des[2:3]])
     # three whole-body RNEAs in one (vmapped: one traced copy, issue 16): the wrench of the
     # desired acceleration, the same with the expected one, and the joint torques with the
