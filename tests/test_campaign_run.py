@@ -156,6 +156,18 @@ def test_a_running_scheduler_gives_identical_rows(spec, reference, tmp_path):
             p.wait(30)
 
 
+#: ``python -m tandemarm.cli`` with Python's Ctrl-C handler installed first. A shell without
+#: job control starts a background command (``make test &``) with SIGINT ignored; the
+#: children inherit that, Python then installs no handler, and the interrupted campaign ran
+#: to its end (exit 0) in such a run. (No ``preexec_fn``: a fork of the JAX-threaded test
+#: process.)
+_CLI_WITH_CTRL_C = [sys.executable, "-c",
+                    "import runpy, signal, sys; "
+                    "signal.signal(signal.SIGINT, signal.default_int_handler); "
+                    "sys.argv[0] = 'tandemarm'; "
+                    "runpy.run_module('tandemarm.cli', run_name='__main__')"]
+
+
 def _until_a_part(cmd: list[str], d: Path) -> subprocess.Popen:
     """``cmd`` started, returned once its first batch's part is on disk."""
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -231,8 +243,8 @@ def test_ctrl_c_on_a_cluster_then_resume(reference, tmp_path):
     spec10 = tmp_path / "camp10.toml"
     spec10.write_text(SPEC.replace("runs = 6", "runs = 10"), encoding="utf-8")
     d = tmp_path / "c"
-    cmd = [sys.executable, "-m", "tandemarm.cli", "campaign", "run", str(spec10), "--out",
-           str(d), "--workers", "2", "--batch", str(BATCH)]
+    cmd = [*_CLI_WITH_CTRL_C, "campaign", "run", str(spec10), "--out", str(d), "--workers",
+           "2", "--batch", str(BATCH)]
     proc = _until_a_part(cmd, d)
     try:
         kids = psutil.Process(proc.pid).children(recursive=True)
