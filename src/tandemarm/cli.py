@@ -220,6 +220,12 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
+def _workers(args: argparse.Namespace) -> int:
+    """``--workers`` of ``targets`` and ``campaign run``: as given, or one per core, at most 4
+    (each worker compiles the loop and holds 1-3 GB)."""
+    return min(os.cpu_count() or 1, 4) if args.workers is None else args.workers
+
+
 def _cmd_targets(args: argparse.Namespace) -> int:
     seeds = _seeds(args.seeds)
     controllers = _controllers(args.controller, "targets")
@@ -238,7 +244,7 @@ def _cmd_targets(args: argparse.Namespace) -> int:
                + "".join(f" --wbc-gain {g}" for g in (args.wbc_gain or []))
                + (" --robustness" if args.robustness else ""))
     # --out is not a file: checked by the parser
-    workers = min(os.cpu_count() or 1, 4) if args.workers is None else args.workers
+    workers = _workers(args)
     stages.targets(params, Path(args.out), seeds, controllers, names=names,
                    corners=args.robustness, designs=designs, workers=workers,
                    config=args.config, command=command)
@@ -253,7 +259,7 @@ def _cmd_campaign_run(args: argparse.Namespace) -> int:
     campaign = load_campaign(args.spec)
     require_flyable(campaign.nominal)  # an impossible nominal trim stops here
     out = args.out or str(Path("out") / f"campaign-{Path(args.spec).stem}")
-    workers = min(os.cpu_count() or 1, 4) if args.workers is None else args.workers
+    workers = _workers(args)
     res = run_campaign(campaign, out, workers=workers, scheduler=args.scheduler,
                        batch_size=args.batch or BATCH_SIZE,
                        progress=lambda s: print(s, flush=True))

@@ -234,7 +234,7 @@ def _fly_all(fly, seeds, labels, controllers, corners, corner_seed, corner_contr
         camps = {}
         for lab in (n for n in labels if n != MODERATE):
             camps[lab] = corner_campaign(lab, corner_seed, corner_controllers, params, config)
-            corner_rows[lab] = fly(camps[lab], f"corners-{lab}", 16)
+            corner_rows[lab] = fly(camps[lab], f"corners-{lab}", camps[lab].runs)
         vals = {c: values_from_rows(corner_rows, c) for c in corner_controllers}
         any_camp = next(iter(camps.values()))
         res["corners"] = [{"draw": dict(any_camp.draw(i).values),
