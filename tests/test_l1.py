@@ -444,3 +444,22 @@ def test_bad_inputs(loop, des):
         l1.discretize(des, 0.0)
     with pytest.raises(ValueError, match="cannot drop"):
         l1.paper_inner_loop(drop_states=("u",))
+
+
+def test_runtime_loads_without_the_design_tools():
+    """The in-loop controller and the Dryden series import neither python-control nor SciPy's
+    signal (1-3 s of a CLI start); the design names still resolve, loading their modules."""
+    import subprocess
+    import sys
+
+    code = ("import sys, tandemarm.cli, tandemarm.sim.composite_loop, tandemarm.env.wind\n"
+            "from tandemarm.control.l1 import L1Params, init, step\n"
+            "print('control' in sys.modules, 'scipy.signal' in sys.modules)\n"
+            "from tandemarm.control.l1 import design, lowpass_filter\n"
+            "print('control' in sys.modules, 'scipy.signal' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.split() == ["False", "False", "True", "True"]
+    assert {"design", "step", "L1Params", "stability_limit"} <= set(dir(l1))
+    with pytest.raises(AttributeError, match="no attribute 'nonexistent'"):
+        l1.nonexistent  # noqa: B018

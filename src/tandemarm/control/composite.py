@@ -202,8 +202,6 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
     -------
     CompositeDesign
     """
-    from tandemarm.control.pd import TAU_D, tune_pd  # lazy (heavy): python-control
-
     if gains not in GAINS:
         raise ValueError(f"gains = {gains!r}: allowed {GAINS}")
     params = load_params() if params is None else params
@@ -219,6 +217,9 @@ def design_composite(params=None, gains: str = "ours", *, ts: float | None = Non
             return CompositeDesign.from_json(path.read_text())
         except (ValueError, KeyError, TypeError):
             pass  # stale or corrupt: redesign
+    # lazy, after the cache: python-control costs 1.5-3 s of a CLI start that loads its design
+    from tandemarm.control.pd import TAU_D, tune_pd
+
     say("hover trim and linearization of the nonlinear plant")
     lin = linearize_hover(params)
     info: dict[str, Any] = {}

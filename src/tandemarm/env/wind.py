@@ -79,7 +79,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
-import scipy.signal
 from jax import Array
 
 __all__ = [
@@ -470,6 +469,8 @@ def gust_noise(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _ar1(lam: float, x0: float, drive: np.ndarray) -> np.ndarray:
     """x_0 = x0, x_{k+1} = lam x_k + drive_k, for k < len(drive)."""
+    import scipy.signal  # lazy: 0.5-1 s of imports a closed-loop run does not need
+
     return scipy.signal.lfilter([1.0], [1.0, -lam], np.concatenate([[x0], drive]))
 
 

@@ -23,8 +23,8 @@ Modules
 * `sampled`: analysis of the sampled laws (`continuous_law`, `error_map`, `spectral_radius`,
   `stability_limit`);
 * `runtime`: the in-loop JAX controller (`projection`, `discretize` → `L1Params`, `L1State`,
-  `init`, `step`). It imports no python-control itself, but importing it runs this package,
-  which imports every module (python-control included): the closed loop imports it lazily.
+  `init`, `step`). It imports no python-control; this package loads each name's module on
+  first use, so a closed-loop run imports `runtime` alone.
 
 Architecture (Figure 15)
 ------------------------
@@ -138,24 +138,35 @@ with inputs ``[r_b; f̂]`` discretized by exact ZOH (default; exact for the held
 Tustin; both keep a stable filter stable for every ``T_s``.
 """
 
-from tandemarm.control.l1.bounds import (
-    DisturbanceBound,
-    arm_disturbance_bound,
-    l1_conditions,
-    l1_norm,
-    performance_bounds,
-    wrench_to_f,
-)
-from tandemarm.control.l1.continuous import L1Design, cf1_direct, cf1_realization_error, design
-from tandemarm.control.l1.inner import InnerLoop, inner_loop, paper_inner_loop
-from tandemarm.control.l1.lowpass import lowpass_filter
-from tandemarm.control.l1.runtime import L1Params, L1State, discretize, init, projection, step
-from tandemarm.control.l1.sampled import (
-    continuous_law,
-    error_map,
-    spectral_radius,
-    stability_limit,
-)
+import importlib
+
+# The names below are loaded on first use (PEP 562): the design and analysis modules import
+# python-control and SciPy's signal (0.5-1.5 s), which a closed-loop run, needing only
+# ``runtime``, does not; ``from tandemarm.control.l1 import step`` imports ``runtime`` alone.
+_WHERE = {
+    "bounds": ("DisturbanceBound", "arm_disturbance_bound", "l1_conditions", "l1_norm",
+               "performance_bounds", "wrench_to_f"),
+    "continuous": ("L1Design", "cf1_direct", "cf1_realization_error", "design"),
+    "inner": ("InnerLoop", "inner_loop", "paper_inner_loop"),
+    "lowpass": ("lowpass_filter",),
+    "runtime": ("L1Params", "L1State", "discretize", "init", "projection", "step"),
+    "sampled": ("continuous_law", "error_map", "spectral_radius", "stability_limit"),
+}
+_MODULE_OF = {name: mod for mod, names in _WHERE.items() for name in names}
+
+
+def __getattr__(name: str):
+    mod = _MODULE_OF.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{mod}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_MODULE_OF))
+
 
 __all__ = [
     "DisturbanceBound",

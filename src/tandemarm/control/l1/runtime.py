@@ -11,7 +11,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 if TYPE_CHECKING:
     from tandemarm.control.l1.continuous import L1Design
@@ -206,6 +205,8 @@ def discretize(d: L1Design, Ts: float = 0.01, *, law: str = "gradient",
         method = "bilinear"
     else:
         raise ValueError(f"filter_method must be 'zoh' or 'tustin', got {filter_method!r}")
+    import scipy.signal  # lazy: the design step only, not the closed loop (0.5-1 s of imports)
+
     Az, Bz, Cz, Dz, _ = scipy.signal.cont2discrete((Al, Bl, Cl, Dl), Ts, method=method)
     project = bool(np.isfinite(theta_max))
     th = float(theta_max) if project else 0.0
