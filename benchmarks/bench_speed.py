@@ -17,8 +17,8 @@ columns come from one run, as the machine's speed moves 2× within a session. Ea
 * **plant**: one RK4 step with aerodynamics (the path ``simulate`` uses, 10 ms), single and
   vmapped over 256 trajectories, µs per trajectory-step;
 * **CLI** (unless ``--no-cli``): ``tandemarm scenario 1 --controller bc`` wall seconds with
-  an empty compilation cache (the design cached: it is loaded from the user's design cache
-  or made once first), then the same command again (the cache warm).
+  an empty compilation cache and no exported programs (the design cached: it is loaded from
+  the user's design cache or made once first), then the same command again (both warm).
 
 Prints one table (figure, target, baseline, now) and writes
 ``benchmarks/results/bench_speed.json``; nothing is asserted. ``make test``'s wall time is not
@@ -165,6 +165,7 @@ def _cli(tmp: Path, env_base: dict) -> dict[str, float]:
 
     once("prime")  # the design into the cache if it was not there
     shutil.rmtree(cache / "jax", ignore_errors=True)
+    shutil.rmtree(cache / "programs", ignore_errors=True)  # the exported programs: cold too
     cold = once("cold")
     warm = once("warm")
     return {"cli_scenario1_cold_cache_s": cold, "cli_scenario1_warm_cache_s": warm}

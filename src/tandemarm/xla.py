@@ -1,5 +1,6 @@
 """tandemarm's XLA settings: one XLA:CPU option (a single simulation loop compiled as one
-function) and the persistent compilation cache (:func:`enable_compilation_cache`).
+function), the persistent compilation cache (:func:`enable_compilation_cache`) and the
+exported-program cache (:func:`exported`: a later process skips tracing and lowering).
 
 XLA:CPU runs a compiled program as a sequence of kernels ("thunks"), one per fused op. A
 closed-loop sample is ~560 small kernels, and calling them, with the two cores handing work
@@ -23,15 +24,24 @@ The option must be in ``XLA_FLAGS`` before JAX creates its CPU backend, so it is
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import hashlib
+import json
 import os
 import re
 import sys
+import types
+from collections.abc import Callable
 from pathlib import Path
 
 import jax
+import numpy as np
 
-__all__ = ["SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "cache_dir", "configure",
-           "enable_compilation_cache", "in_effect", "small_loop_bytes"]
+__all__ = ["PROGRAMS_SWITCH", "SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "NotKeyable",
+           "cache_dir", "cached_program", "configure", "enable_compilation_cache",
+           "exported", "fingerprint", "in_effect", "program_dir", "program_key", "programs_enabled",
+           "small_loop_bytes", "source_digest"]
 
 #: XLA:CPU's name for the per-iteration byte bound below which a loop is one function.
 SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
@@ -110,3 +120,263 @@ def enable_compilation_cache() -> None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
     except OSError:  # read-only home: run without the persistent cache
         pass
+
+
+# ------------------------------------------------------------------ exported programs
+# JAX's persistent cache skips XLA for a program it has compiled before, but a new process
+# still traces and lowers the Python function to find the program's cache key: 2-3 s for a
+# closed loop, every start. The exported-program cache keeps the traced and lowered program
+# itself (``jax.export``'s serialized StableHLO) under a key computed without tracing: the
+# digest of tandemarm's own source files, the JAX versions and settings, a fingerprint of
+# the Python objects the function closes over (:func:`fingerprint`) and the arguments'
+# shapes. A function whose closure holds anything that cannot be fingerprinted by value (a
+# function from outside tandemarm, an unknown object) is not cached: it is traced as usual.
+
+#: Set to ``0`` to trace every program afresh (the exported-program cache off).
+PROGRAMS_SWITCH = "TANDEMARM_PROGRAM_CACHE"
+
+_PROGRAMS: dict[str, tuple] = {}  # key → (jitted call, meta), this process
+
+
+class NotKeyable(TypeError):
+    """An object :func:`fingerprint` cannot reduce to its value."""
+
+
+def program_dir() -> Path:
+    """Exported programs, beside the compilation cache (``…/programs``)."""
+    return cache_dir().parent / "programs"
+
+
+def programs_enabled() -> bool:
+    """Whether the exported-program cache is on (``TANDEMARM_PROGRAM_CACHE`` not ``0``)."""
+    return os.environ.get(PROGRAMS_SWITCH, "1").strip() != "0"
+
+
+@functools.lru_cache(maxsize=1)
+def source_digest() -> str:
+    """SHA-256 of tandemarm's Python and TOML files (paths and contents): any change of the
+    code or its data makes every exported program's key new."""
+    root = Path(__file__).parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*")):
+        if f.suffix in (".py", ".toml") and f.is_file():
+            h.update(str(f.relative_to(root)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _ours(module: str | None) -> bool:
+    return module is not None and (module == "tandemarm" or module.startswith("tandemarm."))
+
+
+_LIBRARIES = ("jax", "jaxlib", "numpy", "builtins", "math", "operator")
+
+
+def _feed(h, obj, depth: int) -> None:
+    if depth > 40:
+        raise NotKeyable("nesting deeper than 40")
+    t = type(obj)
+    if obj is None or t in (bool, int, float, complex, str, bytes):
+        h.update(f"{t.__name__}:{obj!r};".encode())
+        return
+    if isinstance(obj, jax.core.Tracer):
+        raise NotKeyable("a traced value")
+    if isinstance(obj, np.ndarray | np.generic | jax.Array):
+        a = np.asarray(obj)
+        if a.dtype == object:
+            raise NotKeyable("an object array")
+        h.update(f"array:{a.dtype.str}:{a.shape};".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+        return
+    if t in (tuple, list, frozenset, set):
+        items = sorted(obj, key=repr) if t in (frozenset, set) else obj
+        h.update(f"{t.__name__}[{len(obj)}](".encode())
+        for x in items:
+            _feed(h, x, depth + 1)
+        h.update(b")")
+        return
+    if t is dict:
+        h.update(f"dict[{len(obj)}](".encode())
+        for k in sorted(obj, key=repr):
+            _feed(h, k, depth + 1)
+            _feed(h, obj[k], depth + 1)
+        h.update(b")")
+        return
+    if isinstance(obj, functools.partial):
+        h.update(b"partial(")
+        _feed(h, obj.func, depth + 1)
+        _feed(h, obj.args, depth + 1)
+        _feed(h, obj.keywords, depth + 1)
+        h.update(b")")
+        return
+    if isinstance(obj, types.MethodType):
+        h.update(b"method(")
+        _feed(h, obj.__func__, depth + 1)
+        _feed(h, obj.__self__, depth + 1)
+        h.update(b")")
+        return
+    wrapped = getattr(obj, "__wrapped__", None)
+    if wrapped is not None and callable(obj):  # jax.jit, functools.wraps: the function inside
+        h.update(f"wraps:{t.__qualname__}(".encode())
+        _feed(h, wrapped, depth + 1)
+        h.update(b")")
+        return
+    if isinstance(obj, types.FunctionType):
+        if (obj.__module__ or "").split(".")[0] in _LIBRARIES:  # the version is in the key
+            h.update(f"libfn:{obj.__module__}.{obj.__qualname__};".encode())
+            return
+        # tandemarm's code is in source_digest; the values it closes over are fed here
+        if not _ours(obj.__module__):
+            raise NotKeyable(f"function {obj.__module__}.{obj.__qualname__} (not tandemarm's)")
+        h.update(f"function:{obj.__module__}:{obj.__qualname__}(".encode())
+        _feed(h, obj.__defaults__, depth + 1)
+        _feed(h, obj.__kwdefaults__, depth + 1)
+        for cell in obj.__closure__ or ():
+            try:
+                value = cell.cell_contents
+            except ValueError:  # an empty cell
+                h.update(b"empty;")
+                continue
+            _feed(h, value, depth + 1)
+        h.update(b")")
+        return
+    if isinstance(obj, types.ModuleType):
+        if not (_ours(obj.__name__) or obj.__name__.split(".")[0] in _LIBRARIES):
+            raise NotKeyable(f"module {obj.__name__}")
+        h.update(f"module:{obj.__name__};".encode())
+        return
+    if isinstance(obj, type):
+        if not (_ours(obj.__module__) or obj.__module__.split(".")[0] in _LIBRARIES):
+            raise NotKeyable(f"class {obj.__module__}.{obj.__qualname__}")
+        h.update(f"class:{obj.__module__}.{obj.__qualname__};".encode())
+        return
+    mod = getattr(t, "__module__", "") or ""
+    if callable(obj) and mod.split(".")[0] in _LIBRARIES and hasattr(obj, "__qualname__"):
+        # a library function (jnp.sin, a ufunc): named; the library's version is in the key
+        h.update(f"libfn:{getattr(obj, '__module__', mod)}.{obj.__qualname__};".encode())
+        return
+    if not _ours(mod):
+        raise NotKeyable(f"object of {mod}.{t.__qualname__}")
+    if dataclasses.is_dataclass(obj):
+        h.update(f"dataclass:{mod}.{t.__qualname__}(".encode())
+        for f in dataclasses.fields(obj):
+            h.update(f.name.encode())
+            _feed(h, getattr(obj, f.name), depth + 1)
+        h.update(b")")
+        return
+    if isinstance(obj, tuple) and hasattr(t, "_fields"):  # a NamedTuple
+        h.update(f"namedtuple:{mod}.{t.__qualname__}".encode())
+        _feed(h, tuple(obj), depth + 1)
+        return
+    if hasattr(obj, "__dict__") and not hasattr(t, "__slots__"):
+        h.update(f"object:{mod}.{t.__qualname__}".encode())
+        _feed(h, vars(obj), depth + 1)
+        return
+    raise NotKeyable(f"object of {mod}.{t.__qualname__}")
+
+
+def fingerprint(obj: object) -> str:
+    """A digest of ``obj`` by value, for :func:`cached_program`'s key: numbers, strings,
+    arrays (dtype, shape, bytes), containers, tandemarm's functions (by name, their defaults
+    and what they close over: the code itself is in :func:`source_digest`), tandemarm's
+    dataclasses and objects (their fields), library functions by name.
+
+    Raises
+    ------
+    NotKeyable
+        For anything else (a function or object from outside tandemarm, a traced value).
+    """
+    h = hashlib.sha256()
+    _feed(h, obj, 0)
+    return h.hexdigest()
+
+
+def program_key(*parts: object) -> str:
+    """The key of an exported program: ``parts`` (fingerprinted) with the source digest,
+    the JAX and NumPy versions, the x64 setting and ``XLA_FLAGS``."""
+    import jaxlib
+
+    return fingerprint((source_digest(), jax.__version__, jaxlib.__version__, np.__version__,
+                        bool(jax.config.jax_enable_x64), os.environ.get("XLA_FLAGS", ""),
+                        parts))
+
+
+def _aval(v) -> str:
+    a = v if isinstance(v, jax.ShapeDtypeStruct) else jax.typeof(v)
+    return f"{np.dtype(a.dtype).str}{tuple(a.shape)}{'w' if getattr(a, 'weak_type', False) else ''}"
+
+
+def exported(name: str, fn: Callable, args: tuple, key: object = None
+             ) -> tuple[Callable, list] | None:
+    """``(call, leaves)`` with ``call(*leaves) == fn(*args)`` (the same program, its outputs'
+    structure included), by way of the exported-program cache (:func:`cached_program`);
+    ``call.lower(*leaves).compile()`` compiles it ahead. ``args`` may hold
+    ``jax.ShapeDtypeStruct`` for arrays (compile ahead of the values).
+
+    The key fingerprints ``key`` (default ``fn`` itself: what decides the program beyond
+    tandemarm's code) with the arguments' structure and shapes. Returns None where the cache
+    is off (:data:`PROGRAMS_SWITCH`) or ``key`` cannot be fingerprinted: call ``fn`` then.
+
+    tandemarm's code enters the key as its files' digest (:func:`source_digest`), not as the
+    objects in memory: a tandemarm function replaced at run time (a monkeypatch) is not
+    seen. Switch the cache off for that.
+    """
+    if not programs_enabled():
+        return None
+    try:
+        fp = fingerprint(fn if key is None else key)
+    except NotKeyable:
+        return None
+    leaves, tree = jax.tree.flatten(args)
+    k = program_key(name, fp, str(tree), [_aval(v) for v in leaves])
+
+    def export():
+        from jax import export as jexport
+
+        def flat(*lv):
+            return fn(*jax.tree.unflatten(tree, lv))
+
+        return jexport.export(jax.jit(flat))(*leaves), {}
+
+    call, _ = cached_program(name, k, export)
+    return call, leaves
+
+
+def cached_program(name: str, key: str, export: Callable[[], tuple[object, dict]]
+                   ) -> tuple[Callable, dict]:
+    """The jitted call of the exported program ``name`` stored under ``key`` and its
+    ``meta`` (a JSON-able dict the caller stored with it, e.g. its outputs' names).
+
+    Looked up in this process, then in :func:`program_dir`; if absent or unreadable,
+    ``export()`` traces and lowers it (returns ``(jax.export.Exported, meta)``) and it is
+    written there (a cache that cannot be written is skipped). The call runs the stored
+    program, whose XLA compilation the persistent cache keeps as usual.
+    """
+    hit = _PROGRAMS.get(key)
+    if hit is not None:
+        return hit
+    from jax import export as jexport
+
+    path = program_dir() / f"{name}-{key[:32]}.jaxexport"
+    exp = meta = None
+    try:
+        with open(path, "rb") as fh:
+            head = json.loads(fh.readline())
+            blob = fh.read()
+        if head.get("key") == key:
+            exp, meta = jexport.deserialize(bytearray(blob)), head["meta"]
+    except (OSError, ValueError, KeyError, TypeError):
+        exp = None
+    if exp is None:
+        exp, meta = export()
+        try:
+            from tandemarm.files import atomic_write
+
+            head = json.dumps({"key": key, "meta": meta}).encode() + b"\n"
+            blob = bytes(exp.serialize())
+            atomic_write(path, lambda tmp: tmp.write_bytes(head + blob))
+        except (OSError, ImportError):  # read-only cache, or no flatbuffers: not kept
+            pass
+    hit = (jax.jit(exp.call), meta)
+    _PROGRAMS[key] = hit
+    return hit

@@ -377,8 +377,14 @@ class Loop:
         (``jax.ShapeDtypeStruct``)."""
         exo_j, x0, _ = self._inputs(x0, exo, batched)
         self._check_batch_params(batched, batch_params)
-        lowered = self._run.lower(params, bparams, x0, exo_j, batched=batched,
-                                  batch_params=batch_params)
+        prog = self._program((params, bparams, x0, exo_j), batched, batch_params)
+        if prog is None:
+            lowered = self._run.lower(params, bparams, x0, exo_j, batched=batched,
+                                      batch_params=batch_params)
+            lowered.compile()
+            return lowered.out_info
+        call, leaves = prog
+        lowered = call.lower(*leaves)
         lowered.compile()
         return lowered.out_info
 
@@ -414,8 +420,13 @@ class Loop:
         """
         exo_j, x0, n = self._inputs(x0, exo, batched)
         self._check_batch_params(batched, batch_params)
-        xs, sigs, oks = self._run(params, bparams, x0, exo_j, batched=batched,
-                                  batch_params=batch_params)
+        prog = self._program((params, bparams, x0, exo_j), batched, batch_params)
+        if prog is None:
+            xs, sigs, oks = self._run(params, bparams, x0, exo_j, batched=batched,
+                                      batch_params=batch_params)
+        else:
+            call, leaves = prog
+            xs, sigs, oks = call(*leaves)
         signals = {k: np.asarray(v, dtype=float) for k, v in exo_j.items()}
         signals.update({k: np.asarray(v) for k, v in sigs.items()})
         res = LoopResult(t=np.arange(n) * self.ts, x=np.asarray(xs), signals=signals,
@@ -424,6 +435,30 @@ class Loop:
             check_result(res, self.ts)
         return res
 
+
+    # ------------------------------------------------- the exported-program cache
+    def _fingerprint(self) -> str | None:
+        """This loop's structure by value (:func:`tandemarm.xla.fingerprint`), or None if a
+        block holds something that cannot be fingerprinted (then it is traced as usual)."""
+        if not hasattr(self, "_fp"):
+            try:
+                self._fp = xla.fingerprint((
+                    type(self), self.blocks, self.exogenous, self.optional, self.ts,
+                    self.n_sub, self.joint_mode, self.plant, self.plant_inputs, self.signals))
+            except xla.NotKeyable:
+                self._fp = None
+        return self._fp
+
+    def _program(self, args: tuple, batched: bool, batch_params: bool):
+        """``(call, leaves)`` of this loop's program for ``args`` from the exported-program
+        cache (:func:`tandemarm.xla.exported`: a later process with the same code, loop and
+        shapes skips tracing and lowering), or None where the cache is off or the loop
+        cannot be keyed."""
+        fp = self._fingerprint()
+        if fp is None:
+            return None
+        fn = functools.partial(self._run_batch, batched=batched, batch_params=batch_params)
+        return xla.exported("loop", fn, args, key=(fp, batched, batch_params, xla.in_effect()))
 
     @staticmethod
     def _check_batch_params(batched: bool, batch_params: bool) -> None:

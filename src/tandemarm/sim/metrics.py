@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tandemarm import xla
 from tandemarm.model import multibody as mb
 from tandemarm.model.actuators import joint_torque_limits
 from tandemarm.model.multibody import end_effector
@@ -110,6 +111,13 @@ def gripper_world_batch(params: Params, x):
     return jax.vmap(lambda p, xs: jax.vmap(lambda s: _ee_world(p, s))(xs))(params, x)
 
 
+def _call_per_sample(*args):
+    """:func:`_per_sample` by way of the exported-program cache (:func:`tandemarm.xla.
+    exported`: a later process skips its tracing, 1-2 s of a CLI start)."""
+    prog = xla.exported("per_sample", _per_sample, args)
+    return _per_sample(*args) if prog is None else prog[0](*prog[1])
+
+
 def _to_f(params: Params, F, M):
     m_v = float(params.vehicle.mass) + float(np.sum(params.arm.link_mass))
     alpha = np.linalg.solve(np.asarray(params.vehicle.inertia, float), np.asarray(M).T).T
@@ -132,9 +140,10 @@ def per_sample_batch(params: Params, design, x, signals: dict[str, np.ndarray]):
         a = np.asarray(a)[:, :n]
         return jnp.asarray(a.reshape(b * n, *a.shape[2:]))
 
-    *out, F0, M0 = _per_sample(params, flat(x), *(flat(signals[k]) for k in
-                                                  ("omega", "delta", "tau", "wind", "payload")),
-                               jnp.asarray(design.x_trim), jnp.asarray(design.ub_trim))
+    *out, F0, M0 = _call_per_sample(
+        params, flat(x), *(flat(signals[k]) for k in ("omega", "delta", "tau", "wind",
+                                                      "payload")),
+        jnp.asarray(design.x_trim), jnp.asarray(design.ub_trim))
     return (tuple(np.asarray(o).reshape(b, n, *o.shape[1:]) for o in out),
             (np.asarray(F0), np.asarray(M0)))
 
@@ -153,8 +162,13 @@ def compile_per_sample_batch(params: Params, shapes, exo: dict[str, np.ndarray])
 
     args = [flat(sigs[k].shape) for k in ("omega", "delta", "tau")]
     args += [flat(np.shape(exo[k])) for k in ("wind", "payload")]
-    _per_sample.lower(params, flat(xs.shape), *args, jax.ShapeDtypeStruct((18,), f64),
-                      jax.ShapeDtypeStruct((4,), f64)).compile()
+    args = (params, flat(xs.shape), *args, jax.ShapeDtypeStruct((18,), f64),
+            jax.ShapeDtypeStruct((4,), f64))
+    prog = xla.exported("per_sample", _per_sample, args)
+    if prog is None:
+        _per_sample.lower(*args).compile()
+    else:
+        prog[0].lower(*prog[1]).compile()
 
 
 def derived(params: Params, design, tr: dict[str, np.ndarray], pre=None
@@ -166,10 +180,10 @@ def derived(params: Params, design, tr: dict[str, np.ndarray], pre=None
     n = tr["t"].shape[0]
     if pre is None:
         x = jnp.asarray(tr["x"][:n])
-        *per, F0, M0 = _per_sample(params, x, jnp.asarray(tr["omega"]), jnp.asarray(tr["delta"]),
-                                   jnp.asarray(tr["tau"]), jnp.asarray(tr["wind"]),
-                                   jnp.asarray(tr["payload"]), jnp.asarray(design.x_trim),
-                                   jnp.asarray(design.ub_trim))
+        *per, F0, M0 = _call_per_sample(
+            params, x, jnp.asarray(tr["omega"]), jnp.asarray(tr["delta"]),
+            jnp.asarray(tr["tau"]), jnp.asarray(tr["wind"]), jnp.asarray(tr["payload"]),
+            jnp.asarray(design.x_trim), jnp.asarray(design.ub_trim))
         pre = (per, (F0, M0))
     (ee, xdot, F, M), (F0, M0) = ((np.asarray(a)[:n] for a in pre[0]), pre[1])
     f_arm = _to_f(params, np.asarray(F) - np.asarray(F0), np.asarray(M) - np.asarray(M0))
