@@ -120,3 +120,17 @@ def test_loop_run_through_the_cache_equals_the_traced_loop(programs, params, mon
     # compile ahead through the cache, then run: the same outputs' shapes
     info = again.compile(params, bp, x0, exo, batched=True)
     assert info[0].shape == res.x.shape and set(info[1]) == set(sigs)
+
+
+def test_the_oldest_programs_go_beyond_the_bound(programs, monkeypatch):
+    import os
+
+    programs.mkdir(parents=True)
+    for i in range(5):
+        f = programs / f"old{i}.jaxexport"
+        f.write_bytes(b"x")
+        os.utime(f, (1000 + i, 1000 + i))
+    monkeypatch.setattr(xla, "PROGRAMS_KEPT", 3)
+    xla._evict(programs)
+    assert sorted(f.name for f in programs.iterdir()) == [
+        "old2.jaxexport", "old3.jaxexport", "old4.jaxexport"]

@@ -342,6 +342,20 @@ def exported(name: str, fn: Callable, args: tuple, key: object = None
     return call, leaves
 
 
+#: Exported programs kept on disk: beyond this many, the least recently used go (each
+#: change of tandemarm's code makes new keys; a program is 0.1-1 MB).
+PROGRAMS_KEPT = 200
+
+
+def _evict(folder: Path) -> None:
+    files = sorted(folder.glob("*.jaxexport"), key=lambda f: f.stat().st_mtime)
+    for f in files[:max(0, len(files) - PROGRAMS_KEPT)]:
+        try:
+            f.unlink()
+        except OSError:  # another process removed it first
+            pass
+
+
 def cached_program(name: str, key: str, export: Callable[[], tuple[object, dict]]
                    ) -> tuple[Callable, dict]:
     """The jitted call of the exported program ``name`` stored under ``key`` and its
@@ -365,6 +379,7 @@ def cached_program(name: str, key: str, export: Callable[[], tuple[object, dict]
             blob = fh.read()
         if head.get("key") == key:
             exp, meta = jexport.deserialize(bytearray(blob)), head["meta"]
+            os.utime(path)  # recently used: the last to be evicted
     except (OSError, ValueError, KeyError, TypeError):
         exp = None
     if exp is None:
@@ -375,6 +390,7 @@ def cached_program(name: str, key: str, export: Callable[[], tuple[object, dict]
             head = json.dumps({"key": key, "meta": meta}).encode() + b"\n"
             blob = bytes(exp.serialize())
             atomic_write(path, lambda tmp: tmp.write_bytes(head + blob))
+            _evict(path.parent)
         except (OSError, ImportError):  # read-only cache, or no flatbuffers: not kept
             pass
     hit = (jax.jit(exp.call), meta)
