@@ -242,15 +242,17 @@ def ik_jax(arm: ArmParams, p_b: Array, q_ref: Array) -> tuple[Array, Array]:
 # computed-torque PID
 
 
-def ct_gains(omega_n=15.0, zeta=1.0, integral_ratio=5.0) -> tuple[Array, Array, Array]:
+def ct_gains(omega_n=15.0, zeta=1.0, integral_ratio=5.0
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(K_p, K_d, K_i) (3,) each from ω_n [rad/s], ζ and ω_i = ω_n/``integral_ratio``.
 
     Error dynamics (s² + 2ζω_n s + ω_n²)(s + ω_i) (module docstring); scalars or (3,) per
-    joint. ``integral_ratio = inf`` gives a PD (K_i = 0).
+    joint. ``integral_ratio = inf`` gives a PD (K_i = 0). NumPy (design time, concrete
+    gains): as JAX ops they would each be compiled eagerly at every start.
     """
-    w = jnp.broadcast_to(jnp.asarray(omega_n, dtype=float), (3,))
-    z = jnp.broadcast_to(jnp.asarray(zeta, dtype=float), (3,))
-    wi = w / jnp.asarray(integral_ratio, dtype=float)
+    w = np.broadcast_to(np.asarray(omega_n, dtype=float), (3,))
+    z = np.broadcast_to(np.asarray(zeta, dtype=float), (3,))
+    wi = w / np.asarray(integral_ratio, dtype=float)
     return w * w + 2 * z * w * wi, 2 * z * w + wi, w * w * wi
 
 

@@ -46,7 +46,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import jax.numpy as jnp
 import numpy as np
 
 from tandemarm import published as pub
@@ -101,11 +100,13 @@ class CompositeDesign:
         return cls(**d)
 
     def l1_params(self):
-        """The sampled L1 loop as :class:`tandemarm.control.l1.L1Params` (JAX arrays)."""
+        """The sampled L1 loop as :class:`tandemarm.control.l1.L1Params` (NumPy arrays: JAX
+        takes them as they are where they are traced; ``jnp.asarray`` would compile one small
+        program per shape, eagerly)."""
         from tandemarm.control.l1 import L1Params  # lazy (heavy): python-control
 
         l1 = self.l1
-        arrays = {k: jnp.asarray(np.asarray(l1[k], dtype=float))
+        arrays = {k: np.asarray(l1[k], dtype=float)
                   for k in ("E", "Phi", "PhiB", "G", "theta_max", "eps", "Az", "Bz", "Cz",
                             "Dz", "Ts", "gamma")}
         return L1Params(**arrays, keep=tuple(int(i) for i in l1["keep"]), law=l1["law"],

@@ -408,7 +408,7 @@ def wbc_params(design: WbcDesign) -> WbcParams:
     g = WbcGains(**{k: tuple(v) if isinstance(v, list) else v
                     for k, v in design.gains.items()})
     model = design.params()
-    f = jnp.asarray
+    f = np.asarray  # NumPy leaves: JAX's asarray compiles a program per shape, eagerly
     pos = [pid_gains(w, g.pos_zeta, g.pos_integral_ratio) for w in g.pos_omega]
     yaw = pid_gains(g.yaw_omega, g.yaw_zeta, g.yaw_integral_ratio)
     kp = [p[0] for p in pos] + [yaw[0]]

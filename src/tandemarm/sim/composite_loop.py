@@ -239,7 +239,7 @@ def composite_block_params(design, *, adaptive: bool, arm=None,
         Whether the L1 predictor takes the actuators' clipping as a known input (default
         :data:`SAT_AWARE`); False is the L1 loop of eqs 29–56 as printed.
     """
-    f = jnp.asarray
+    f = np.asarray  # NumPy leaves: JAX's asarray compiles a program per shape, eagerly
     xt9 = f(np.asarray(design.x_trim)[list(XB_INDEX)])
     inner = {"Kb": f(design.Kb), "Kf": f(design.Kf), "C": f(design.C),
              "ub_trim": f(design.ub_trim), "x_trim9": xt9,

@@ -138,12 +138,12 @@ def per_sample_batch(params: Params, design, x, signals: dict[str, np.ndarray]):
 
     def flat(a):
         a = np.asarray(a)[:, :n]
-        return jnp.asarray(a.reshape(b * n, *a.shape[2:]))
+        return a.reshape(b * n, *a.shape[2:])
 
     *out, F0, M0 = _call_per_sample(
         params, flat(x), *(flat(signals[k]) for k in ("omega", "delta", "tau", "wind",
                                                       "payload")),
-        jnp.asarray(design.x_trim), jnp.asarray(design.ub_trim))
+        np.asarray(design.x_trim, float), np.asarray(design.ub_trim, float))
     return (tuple(np.asarray(o).reshape(b, n, *o.shape[1:]) for o in out),
             (np.asarray(F0), np.asarray(M0)))
 
@@ -179,11 +179,10 @@ def derived(params: Params, design, tr: dict[str, np.ndarray], pre=None
     the second item)`` of :func:`per_sample_batch` (computed here if None)."""
     n = tr["t"].shape[0]
     if pre is None:
-        x = jnp.asarray(tr["x"][:n])
+        f = lambda a: np.asarray(a, float)  # noqa: E731  (NumPy: no eager JAX op per shape)
         *per, F0, M0 = _call_per_sample(
-            params, x, jnp.asarray(tr["omega"]), jnp.asarray(tr["delta"]),
-            jnp.asarray(tr["tau"]), jnp.asarray(tr["wind"]), jnp.asarray(tr["payload"]),
-            jnp.asarray(design.x_trim), jnp.asarray(design.ub_trim))
+            params, f(tr["x"][:n]), f(tr["omega"]), f(tr["delta"]), f(tr["tau"]),
+            f(tr["wind"]), f(tr["payload"]), f(design.x_trim), f(design.ub_trim))
         pre = (per, (F0, M0))
     (ee, xdot, F, M), (F0, M0) = ((np.asarray(a)[:n] for a in pre[0]), pre[1])
     f_arm = _to_f(params, np.asarray(F) - np.asarray(F0), np.asarray(M) - np.asarray(M0))

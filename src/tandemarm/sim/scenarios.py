@@ -441,7 +441,7 @@ def _batches(names, params, designs: dict[str, Any], controllers, seed, noise, d
         for c in cs:
             bp = ctrl[c].block_params(designs[c])
             if sat_aware is not None and "l1" in bp:
-                bp["l1"] = {**bp["l1"], "sat_aware": jnp.asarray(1.0 if sat_aware else 0.0)}
+                bp["l1"] = {**bp["l1"], "sat_aware": np.asarray(1.0 if sat_aware else 0.0)}
             bp_c[c] = bp
         jobs, bps, x0s, exos = [], [], [], []
         for name, sc in scen.items():
@@ -451,7 +451,7 @@ def _batches(names, params, designs: dict[str, Any], controllers, seed, noise, d
                     bps.append(bp_c[c])
                     x0s.append(np.asarray(designs[c].x_trim if x0 is None else x0))
                     exos.append(signals[(name, r_i)])
-        bp = jax.tree.map(lambda *a: jnp.stack(a), *bps)
+        bp = jax.tree.map(lambda *a: np.stack(a), *bps)
         exo = {k: np.stack([e[k] for e in exos]) for k in exos[0]}
         out.append(_Batch(jobs, loop, bp, np.stack(x0s), exo, n_max))
     return scen, out, delay_n
