@@ -64,3 +64,19 @@ def test_figures_need_no_pyplot(tmp_path):
     assert matplotlib.get_backend() == backend  # nothing switched globally
     if "matplotlib.pyplot" in sys.modules:  # and no figure left open in pyplot's registry
         assert not sys.modules["matplotlib.pyplot"].get_fignums()
+
+
+def test_fixed_margins_place_the_grid_in_inches():
+    from tandemarm.files import fixed_margins, new_figure
+
+    fig = new_figure(10.0, 8.0)
+    axes = fig.subplots(3, 2)
+    fixed_margins(fig, left=1.0, right=0.5, top=0.8, bottom=0.6, wgap=1.2, hgap=0.4)
+    w, h = 10.0, 8.0
+    box = [[ax.get_position().bounds for ax in row] for row in axes]  # (x0, y0, dx, dy)
+    assert box[0][0][0] * w == pytest.approx(1.0)  # left edge
+    assert (box[0][1][0] + box[0][1][2]) * w == pytest.approx(w - 0.5)  # right edge
+    assert (box[0][0][1] + box[0][0][3]) * h == pytest.approx(h - 0.8)  # top edge
+    assert box[2][0][1] * h == pytest.approx(0.6)  # bottom edge
+    assert (box[0][1][0] - box[0][0][0] - box[0][0][2]) * w == pytest.approx(1.2)  # column gap
+    assert (box[0][0][1] - box[1][0][1] - box[1][0][3]) * h == pytest.approx(0.4)  # row gap

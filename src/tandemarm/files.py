@@ -122,6 +122,23 @@ def new_figure(width_in: float, height_in: float, **kwargs: Any) -> Any:
     return fig
 
 
+def fixed_margins(fig: Any, *, left: float = 0.85, right: float = 0.25, top: float = 0.65,
+                  bottom: float = 0.6, wgap: float = 0.85, hgap: float = 0.3) -> None:
+    """Place ``fig``'s subplot grid by fixed margins and gaps [inches] (figure edge to the
+    axes; between columns, between rows), instead of a layout engine: ``constrained``
+    draws every figure once more to measure its labels, 35-40 % of its time. The defaults
+    leave room for tick labels and an axis label on the left and below, a suptitle and an
+    axes title above."""
+    w, h = fig.get_size_inches()
+    gs = next((ax.get_subplotspec().get_gridspec() for ax in fig.axes
+               if ax.get_subplotspec() is not None), None)
+    nrows, ncols = gs.get_geometry() if gs is not None else (1, 1)
+    aw = (w - left - right - (ncols - 1) * wgap) / ncols  # one axes' width [in]
+    ah = (h - top - bottom - (nrows - 1) * hgap) / nrows
+    fig.subplots_adjust(left=left / w, right=1 - right / w, top=1 - top / h,
+                        bottom=bottom / h, wspace=wgap / aw, hspace=hgap / ah)
+
+
 def save_figure(fig: Any, path: str | os.PathLike[str], dpi: int) -> Path:
     """Write ``fig`` as a PNG of ``dpi`` dots per inch to ``path`` atomically."""
     return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))

@@ -32,7 +32,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from tandemarm.files import new_figure, save_figure
+from tandemarm.files import fixed_margins, new_figure, save_figure
 from tandemarm.params import load_params
 from tandemarm.sim.controllers import CONTROLLERS
 from tandemarm.sim.envelope import LOST_CONTROL, trajectory_exit
@@ -303,12 +303,13 @@ def plot_steps(result, path: str | os.PathLike[str], *, dpi: int = _DPI) -> Path
     Path
         The file written.
     """
-    fig = new_figure(11.0, 7.0, layout="constrained")
+    fig = new_figure(11.0, 7.0)
     axes = fig.subplots(2, 2, sharex=True).ravel()
     _pose_panels(result, axes, lambda name: _run_label(result, name))
     for ax in axes[2:]:
         ax.set_xlabel("t (s)")
     fig.suptitle(_title(result, "step responses (cf. paper Fig. 16)"))
+    fixed_margins(fig)
     return save_figure(fig, path, dpi)
 
 
@@ -329,12 +330,13 @@ def plot_tracking(result, path: str | os.PathLike[str], *, dpi: int = _DPI) -> P
     -------
     Path
     """
-    fig = new_figure(10.0, 9.0, layout="constrained")
+    fig = new_figure(10.0, 9.0)
     axes = fig.subplots(4, 1, sharex=True)
     label = _run_label(result)
     _pose_panels(result, axes, lambda name: label)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(_title(result, "platform position and heading (cf. paper Fig. 17)"))
+    fixed_margins(fig)
     return save_figure(fig, path, dpi)
 
 
@@ -354,7 +356,7 @@ def plot_joints(result, path: str | os.PathLike[str], *, dpi: int = _DPI) -> Pat
     -------
     Path
     """
-    fig = new_figure(10.0, 7.5, layout="constrained")
+    fig = new_figure(10.0, 7.5)
     axes = fig.subplots(3, 1, sharex=True)
     trs = _trajs(result, _run_label(result))
     for j, ax in enumerate(axes):
@@ -376,6 +378,7 @@ def plot_joints(result, path: str | os.PathLike[str], *, dpi: int = _DPI) -> Pat
         _legend(ax)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(_title(result, "joint motions (cf. paper Fig. 18)"))
+    fixed_margins(fig)
     return save_figure(fig, path, dpi)
 
 
@@ -410,7 +413,7 @@ def plot_disturbance(result, path: str | os.PathLike[str], *, controller: str = 
         raise ValueError(f"scenario {result.scenario.name}: no {controller!r} run to plot")
     tr = result.traj[(label, controller)]
     t = np.asarray(tr["t"], dtype=float)
-    fig = new_figure(12.0, 11.0, layout="constrained")
+    fig = new_figure(12.0, 11.0)
     axes = fig.subplots(len(_L1_ROWS), 2, sharex=True)
     series = (("f_hat", "f̂ (L1 estimate)", "tab:red", "-"),
               ("f_lumped", "lumped disturbance", "k", "--"),
@@ -443,6 +446,7 @@ def plot_disturbance(result, path: str | os.PathLike[str], *, controller: str = 
     axes[-1, 1].set_xlabel("t (s)")
     who = _label(controller, tr)
     fig.suptitle(_title(result, f"disturbance estimation, {who} (cf. paper Fig. 19)"))
+    fixed_margins(fig)
     return save_figure(fig, path, dpi)
 
 
@@ -469,7 +473,7 @@ def plot_end_effector(result, path: str | os.PathLike[str], *, run: str | None =
     Path
     """
     run = _run_label(result) if run is None else run
-    fig = new_figure(13.0, 8.5, layout="constrained")
+    fig = new_figure(13.0, 8.5)
     gs = fig.add_gridspec(3, 2, width_ratios=(1.6, 1.0))
     ax_t = [fig.add_subplot(gs[0, 0])]
     ax_t += [fig.add_subplot(gs[k, 0], sharex=ax_t[0]) for k in (1, 2)]
@@ -551,6 +555,7 @@ def plot_end_effector(result, path: str | os.PathLike[str], *, run: str | None =
     cf = f" (cf. paper Fig. {fig_no})" if fig_no else ""
     which = f", run '{run}'" if len(result.scenario.runs) > 1 else ""
     fig.suptitle(_title(result, result.scenario.title + which + cf))
+    fixed_margins(fig, hgap=0.65)  # every left panel has its time axis labelled
     return save_figure(fig, path, dpi)
 
 
@@ -580,7 +585,7 @@ def plot_actuators(result, path: str | os.PathLike[str], *, run: str | None = No
     label = _run_label(result) if run is None else run
     trs = _trajs(result, label)
     ncol = max(1, len(trs))
-    fig = new_figure(6.0 * ncol + 1.0, 8.0, layout="constrained")
+    fig = new_figure(6.0 * ncol + 1.0, 8.0)
     axes = np.asarray(fig.subplots(3, ncol, sharex=True, squeeze=False))
     rpm = 30.0 / math.pi
     rows = (("omega", "sat_omega", rpm, "rotor speed (rpm)", ("fu", "fl", "ru", "rl"),
@@ -621,6 +626,7 @@ def plot_actuators(result, path: str | os.PathLike[str], *, run: str | None = No
             _legend(ax)
         axes[-1, col].set_xlabel("t (s)")
     fig.suptitle(_title(result, f"actuator usage, run '{label}' (limits dotted)"))
+    fixed_margins(fig)
     return save_figure(fig, path, dpi)
 
 
