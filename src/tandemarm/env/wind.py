@@ -78,7 +78,6 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.linalg
 from jax import Array
 
 __all__ = [
@@ -325,6 +324,8 @@ def _upper_factor(M: np.ndarray) -> tuple[float, float, float]:
 def _discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray,
                                                                    np.ndarray]:
     """Φ = e^{AT}, Q_d = π ∫₀^T e^{Aτ}BBᵀe^{Aᵀτ} dτ and the stationary P of ẋ = Ax + Bη."""
+    import scipy.linalg  # lazy: the gust models only (0.3 s of a CLI start)
+
     G = NOISE_INTENSITY * (B @ B.T)
     P = scipy.linalg.solve_continuous_lyapunov(A, -G)
     a = -A[1, 1]
