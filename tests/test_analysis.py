@@ -192,3 +192,20 @@ def test_loop_margins_bad_input():
         loop_margins(control.ss(control.tf([1.0], [1, 1])), omega=[1.0, 0.5])
     with pytest.raises(TypeError):
         hinf_norm("not a system")
+
+
+def test_siso_response_by_schur_equals_python_control():
+    """The Schur back substitution of the loop response equals python-control's frequency
+    response of the same system (a random stable one with a lightly damped pair)."""
+    from tandemarm.control.analysis import _siso_response
+
+    rng = np.random.default_rng(7)
+    n = 30
+    A = rng.standard_normal((n, n)) / np.sqrt(n) - 1.5 * np.eye(n)
+    A[:2, :2] = [[-0.02, 3.0], [-3.0, -0.02]]  # a resonance at 3 rad/s, ζ ≈ 0.007
+    b, c, d = rng.standard_normal(n), rng.standard_normal(n), 0.3
+    w = np.logspace(-2, 2, 400)
+    ref = control.ss(A, b[:, None], c[None, :], [[d]])(1j * w)
+    got = _siso_response(A, b, c, d, w)
+    np.testing.assert_allclose(got, np.ravel(ref), rtol=1e-10, atol=1e-12)
+    assert _siso_response(np.zeros((0, 0)), b[:0], c[:0], d, w).tolist() == [d] * w.size

@@ -378,14 +378,24 @@ class LoopMargins:
     omega: np.ndarray
 
 
-def _siso_response(A, b, c, d, omegas: np.ndarray) -> np.ndarray:
-    """Vectorised SISO response c (jωI − A)⁻¹ b + d."""
+def _siso_response(A, b, c, d, omegas: np.ndarray, schur=None) -> np.ndarray:
+    """Vectorised SISO response c (jωI − A)⁻¹ b + d.
+
+    By the complex Schur form A = Z T Zᴴ (``schur = (T, Z)`` if already computed, Z unitary,
+    T upper triangular): c Z (jωI − T)⁻¹ Zᴴ b, one back substitution over all frequencies
+    at once, O(n²) per frequency against the O(n³) of a dense solve at each (Laub 1981);
+    backward stable like it, as Z is unitary."""
     n = A.shape[0]
+    omegas = np.asarray(omegas, dtype=float)
     if n == 0:
         return np.full(omegas.shape, d, dtype=complex)
-    M = 1j * omegas[:, None, None] * np.eye(n)[None] - A[None]
-    x = np.linalg.solve(M, np.broadcast_to(b.astype(complex), (omegas.size, n))[..., None])
-    return (x[..., 0] @ c) + d
+    T, Z = scipy.linalg.schur(A, output="complex") if schur is None else schur
+    y = Z.conj().T @ np.asarray(b, dtype=complex)
+    s = 1j * omegas
+    x = np.empty((omegas.size, n), dtype=complex)
+    for k in range(n - 1, -1, -1):
+        x[:, k] = (y[k] + x[:, k + 1:] @ T[k, k + 1:]) / (s - T[k, k])
+    return x @ (np.asarray(c, dtype=complex) @ Z) + d
 
 
 def _loop_at_a_time(A, B, C, D, i: int):
@@ -465,10 +475,11 @@ def loop_margins(L, *, names=None, omega=None, n_grid: int = 4000,
     chans = []
     for i in range(m):
         Ai, bi, ci, di = _loop_at_a_time(A, B, C, D, i)
-        resp = _siso_response(Ai, bi, ci, di, omegas)
+        sch = scipy.linalg.schur(Ai, output="complex") if Ai.size else None
+        resp = _siso_response(Ai, bi, ci, di, omegas, sch)
 
-        def Li(w, Ai=Ai, bi=bi, ci=ci, di=di):
-            return _siso_response(Ai, bi, ci, di, np.array([w]))[0]
+        def Li(w, Ai=Ai, bi=bi, ci=ci, di=di, sch=sch):
+            return _siso_response(Ai, bi, ci, di, np.array([w]), sch)[0]
 
         # gain crossovers: log|L| = 0
         with np.errstate(divide="ignore"):
