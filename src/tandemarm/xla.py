@@ -203,23 +203,14 @@ def _feed(h, obj, depth: int) -> None:
         h.update(b")")
         return
     if isinstance(obj, functools.partial):
-        h.update(b"partial(")
-        _feed(h, obj.func, depth + 1)
-        _feed(h, obj.args, depth + 1)
-        _feed(h, obj.keywords, depth + 1)
-        h.update(b")")
+        _feed_group(h, "partial", (obj.func, obj.args, obj.keywords), depth)
         return
     if isinstance(obj, types.MethodType):
-        h.update(b"method(")
-        _feed(h, obj.__func__, depth + 1)
-        _feed(h, obj.__self__, depth + 1)
-        h.update(b")")
+        _feed_group(h, "method", (obj.__func__, obj.__self__), depth)
         return
     wrapped = getattr(obj, "__wrapped__", None)
     if wrapped is not None and callable(obj):  # jax.jit, functools.wraps: the function inside
-        h.update(f"wraps:{t.__qualname__}(".encode())
-        _feed(h, wrapped, depth + 1)
-        h.update(b")")
+        _feed_group(h, f"wraps:{t.__qualname__}", (wrapped,), depth)
         return
     if isinstance(obj, types.FunctionType):
         if (obj.__module__ or "").split(".")[0] in _LIBRARIES:  # the version is in the key
@@ -273,6 +264,13 @@ def _feed(h, obj, depth: int) -> None:
         _feed(h, vars(obj), depth + 1)
         return
     raise NotKeyable(f"object of {mod}.{t.__qualname__}")
+
+
+def _feed_group(h, tag: str, parts: tuple, depth: int) -> None:
+    h.update(f"{tag}(".encode())
+    for x in parts:
+        _feed(h, x, depth + 1)
+    h.update(b")")
 
 
 def fingerprint(obj: object) -> str:
