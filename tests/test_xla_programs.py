@@ -25,7 +25,11 @@ def programs(tmp_path, monkeypatch):
     return tmp_path / "programs"
 
 
+_EXPORTS: list = []  # calls of the patched jax.export.export: must stay empty where loaded
+
+
 def _no_export(*a, **k):
+    _EXPORTS.append(a)
     raise AssertionError("traced again: the program was not loaded from the cache")
 
 
@@ -64,11 +68,14 @@ def test_a_program_from_disk_is_the_traced_one(programs, params, monkeypatch):
     # a new process (an empty table): loaded, not traced
     monkeypatch.setattr(xla, "_PROGRAMS", {})
     monkeypatch.setattr(jax.export, "export", _no_export)
+    _EXPORTS.clear()
     call2, leaves2 = xla.exported("ee", fn, (params.arm, q))
     np.testing.assert_array_equal(np.asarray(call2(*leaves2)), np.asarray(out))
-    # other shapes: another key
-    with pytest.raises(AssertionError, match="traced again"):
-        xla.exported("ee", fn, (params.arm, jnp.zeros((3,), jnp.float32)))
+    assert not _EXPORTS
+    # other shapes: another key (it would be traced: here the patched export refuses, and
+    # the caller is told to call the function itself)
+    assert xla.exported("ee", fn, (params.arm, jnp.zeros((3,), jnp.float32))) is None
+    assert len(_EXPORTS) == 1
     # a torn or foreign file is traced again and rewritten
     files[0].write_bytes(b"not a program")
     monkeypatch.setattr(xla, "_PROGRAMS", {})
@@ -114,12 +121,15 @@ def test_loop_run_through_the_cache_equals_the_traced_loop(programs, params, mon
     # another loop object of the same structure in a "new process": loaded
     monkeypatch.setattr(xla, "_PROGRAMS", {})
     monkeypatch.setattr(jax.export, "export", _no_export)
+    _EXPORTS.clear()
     again = flight_loop.__wrapped__("linear", 0.01)
     res2 = again.run(params, bp, x0, exo, batched=True, check=False)
     np.testing.assert_array_equal(res2.x, res.x)
+    assert not _EXPORTS
     # compile ahead through the cache, then run: the same outputs' shapes
     info = again.compile(params, bp, x0, exo, batched=True)
     assert info[0].shape == res.x.shape and set(info[1]) == set(sigs)
+    assert not _EXPORTS
 
 
 def test_the_oldest_programs_go_beyond_the_bound(programs, monkeypatch):
@@ -134,3 +144,11 @@ def test_the_oldest_programs_go_beyond_the_bound(programs, monkeypatch):
     xla._evict(programs)
     assert sorted(f.name for f in programs.iterdir()) == [
         "old2.jaxexport", "old3.jaxexport", "old4.jaxexport"]
+
+
+def test_an_error_while_exporting_leaves_the_plain_path(programs, params, monkeypatch):
+    def refuse(*a, **k):
+        raise ValueError("cannot export this")
+
+    monkeypatch.setattr(jax.export, "export", refuse)
+    assert xla.exported("ee", jax.jit(end_effector), (params.arm, jnp.zeros(3))) is None

@@ -336,7 +336,10 @@ def exported(name: str, fn: Callable, args: tuple, key: object = None
 
         return jexport.export(jax.jit(flat))(*leaves), {}
 
-    call, _ = cached_program(name, k, export)
+    try:
+        call, _ = cached_program(name, k, export)
+    except Exception:  # a program jax.export refuses (a host callback, ...), or an error of
+        return None  # the program itself: the caller's plain jit raises it again
     return call, leaves
 
 
