@@ -135,7 +135,7 @@ def enable_compilation_cache() -> None:
 #: Set to ``0`` to trace every program afresh (the exported-program cache off).
 PROGRAMS_SWITCH = "TANDEMARM_PROGRAM_CACHE"
 
-_PROGRAMS: dict[str, tuple] = {}  # key → (jitted call, meta), this process
+_PROGRAMS: dict[str, Callable] = {}  # key → jitted call, this process
 
 
 class NotKeyable(TypeError):
@@ -334,10 +334,10 @@ def exported(name: str, fn: Callable, args: tuple, key: object = None
         def flat(*lv):
             return fn(*jax.tree.unflatten(tree, lv))
 
-        return jexport.export(jax.jit(flat))(*leaves), {}
+        return jexport.export(jax.jit(flat))(*leaves)
 
     try:
-        call, _ = cached_program(name, k, export)
+        call = cached_program(name, k, export)
     except Exception:  # a program jax.export refuses (a host callback, ...), or an error of
         return None  # the program itself: the caller's plain jit raises it again
     return call, leaves
@@ -357,13 +357,11 @@ def _evict(folder: Path) -> None:
             pass
 
 
-def cached_program(name: str, key: str, export: Callable[[], tuple[object, dict]]
-                   ) -> tuple[Callable, dict]:
-    """The jitted call of the exported program ``name`` stored under ``key`` and its
-    ``meta`` (a JSON-able dict the caller stored with it, e.g. its outputs' names).
+def cached_program(name: str, key: str, export: Callable[[], object]) -> Callable:
+    """The jitted call of the exported program ``name`` stored under ``key``.
 
     Looked up in this process, then in :func:`program_dir`; if absent or unreadable,
-    ``export()`` traces and lowers it (returns ``(jax.export.Exported, meta)``) and it is
+    ``export()`` traces and lowers it (returns a ``jax.export.Exported``) and it is
     written there (a cache that cannot be written is skipped). The call runs the stored
     program, whose XLA compilation the persistent cache keeps as usual.
     """
@@ -373,27 +371,26 @@ def cached_program(name: str, key: str, export: Callable[[], tuple[object, dict]
     from jax import export as jexport
 
     path = program_dir() / f"{name}-{key[:32]}.jaxexport"
-    exp = meta = None
+    exp = None
     try:
         with open(path, "rb") as fh:
             head = json.loads(fh.readline())
             blob = fh.read()
         if head.get("key") == key:
-            exp, meta = jexport.deserialize(bytearray(blob)), head["meta"]
+            exp = jexport.deserialize(bytearray(blob))
             os.utime(path)  # recently used: the last to be evicted
     except (OSError, ValueError, KeyError, TypeError):
         exp = None
     if exp is None:
-        exp, meta = export()
+        exp = export()
         try:
             from tandemarm.files import atomic_write
 
-            head = json.dumps({"key": key, "meta": meta}).encode() + b"\n"
+            head = json.dumps({"key": key}).encode() + b"\n"
             blob = bytes(exp.serialize())
             atomic_write(path, lambda tmp: tmp.write_bytes(head + blob))
             _evict(path.parent)
         except (OSError, ImportError):  # read-only cache, or no flatbuffers: not kept
             pass
-    hit = (jax.jit(exp.call), meta)
-    _PROGRAMS[key] = hit
+    hit = _PROGRAMS[key] = jax.jit(exp.call)
     return hit

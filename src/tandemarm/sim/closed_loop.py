@@ -435,7 +435,6 @@ class Loop:
             check_result(res, self.ts)
         return res
 
-
     # ------------------------------------------------- the exported-program cache
     def _fingerprint(self) -> str | None:
         """This loop's structure by value (:func:`tandemarm.xla.fingerprint`), or None if a
