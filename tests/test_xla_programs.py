@@ -152,3 +152,24 @@ def test_an_error_while_exporting_leaves_the_plain_path(programs, params, monkey
 
     monkeypatch.setattr(jax.export, "export", refuse)
     assert xla.exported("ee", jax.jit(end_effector), (params.arm, jnp.zeros(3))) is None
+
+
+def test_an_output_tree_jax_cannot_serialize_is_used_but_not_kept(programs, params):
+    """A program whose outputs hold a NamedTuple JAX has no serialization for (the
+    estimator's state): served in this process, bit for bit, and not written."""
+    from tandemarm.control import estimator as est
+
+    def fn(q):
+        return est.init()._replace(**{est.init()._fields[0]: q.sum()}), q * 2.0
+
+    q = jnp.asarray([0.3, 1.2, -0.4])
+    key = ("namedtuple-output", xla.fingerprint(end_effector))  # fn is a local function
+    got = xla.exported("nt", fn, (q,), key=key)
+    assert got is not None
+    call, leaves = got
+    out = call(*leaves)
+    ref = fn(q)
+    assert type(out[0]) is type(ref[0])
+    for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(ref), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert not list(programs.glob("nt-*.jaxexport"))

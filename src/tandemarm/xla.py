@@ -390,7 +390,7 @@ def cached_program(name: str, key: str, export: Callable[[], object]) -> Callabl
             blob = bytes(exp.serialize())
             atomic_write(path, lambda tmp: tmp.write_bytes(head + blob))
             _evict(path.parent)
-        except (OSError, ImportError):  # read-only cache, or no flatbuffers: not kept
-            pass
+        except (OSError, ImportError, ValueError):  # a read-only cache, no flatbuffers, or
+            pass  # a pytree JAX cannot serialize: used in this process, not kept
     hit = _PROGRAMS[key] = jax.jit(exp.call)
     return hit

@@ -32,12 +32,15 @@ simultaneous disk margin of the four vehicle inputs.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tandemarm import xla
 from tandemarm.model import multibody as mb
 from tandemarm.model.multibody import end_effector
 from tandemarm.model.plant import Env, plant
@@ -53,6 +56,25 @@ AMPLITUDES = {"position": 0.05, "attitude": 0.02, "velocity": 0.3, "rate": 0.1,
               "joint": 0.02, "joint_rate": 0.1, "u_b": 0.02, "tau": 0.05}
 
 
+#: The controller's blocks, in the closed loop's order (:mod:`tandemarm.sim.wbc_loop`).
+_BLOCKS = (imu_block(0), estimator_block(), wbc_block())
+
+
+def _calm_plant(params, x, u):
+    """The plant's ẋ (18,) with torque-driven joints, no wind and no payload."""
+    return plant(params, x, u, Env.calm(), "torque")
+
+
+def _calm_plant_program(params, args: tuple) -> Callable:
+    """:func:`_calm_plant` with ``params`` fixed, compiled once per process and vehicle (the
+    exported-program cache, :func:`tandemarm.xla.exported`): ``f(x, u)``."""
+    fn = functools.partial(_calm_plant, params)
+    prog = xla.exported("calm-plant", fn, args)
+    if prog is None:
+        return jax.jit(fn)
+    return lambda x, u: prog[0](np.asarray(x), np.asarray(u))
+
+
 def plant_model(params, design, model: str = "central") -> tuple[np.ndarray, np.ndarray]:
     """Continuous-time (A (18, 18), B (18, 7)) of the plant at the design's hover trim,
     inputs [u_b, τ] (torque-driven joints, no wind); ``model`` as the module docstring."""
@@ -64,11 +86,11 @@ def plant_model(params, design, model: str = "central") -> tuple[np.ndarray, np.
     g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
     tau0 = mb.rnea(params, x0[12:15], jnp.zeros(9), jnp.zeros(9), g_b, 0.0)[6:9]
     u0 = jnp.concatenate([jnp.asarray(design.ub_trim, dtype=float), tau0])
-    env = Env.calm()
-    f = jax.jit(lambda x, u: plant(params, x, u, env, "torque"))
     if model == "jacobian":
+        f = jax.jit(functools.partial(_calm_plant, params))
         A, B = jax.jacfwd(f, argnums=(0, 1))(x0, u0)
         return np.asarray(A), np.asarray(B)
+    f = _calm_plant_program(params, (np.asarray(x0), np.asarray(u0)))
     a = AMPLITUDES
     hx = np.array([a["position"]] * 3 + [a["attitude"]] * 3 + [a["velocity"]] * 3
                   + [a["rate"]] * 3 + [a["joint"]] * 3 + [a["joint_rate"]] * 3)
@@ -92,27 +114,46 @@ def _zoh(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarra
     return E[:n, :n], E[:n, n:]
 
 
-def _split(tree):
-    """Float leaves (to differentiate) and a function rebuilding the tree from them."""
-    leaves, treedef = jax.tree.flatten(tree)
-    is_f = [jnp.issubdtype(jnp.asarray(v).dtype, jnp.floating) for v in leaves]
-    fl = [jnp.asarray(v, dtype=float) for v, k in zip(leaves, is_f, strict=True) if k]
-    shapes = [v.shape for v in fl]
-    sizes = [int(np.prod(s)) for s in shapes]
-    flat = jnp.concatenate([v.ravel() for v in fl]) if fl else jnp.zeros(0)
+def _control(params, bp: dict, exo: dict, states: dict, x):
+    """One sample of the loop's controller blocks (IMU, estimator, WBC) at the plant state
+    ``x`` (18,) with the plant output y = x: ``(new states, u = [u_b, τ_cmd] (7,))``."""
+    sig = dict(exo)
+    sig["x"] = x
+    sig["y"] = x
+    new = {}
+    for b in _BLOCKS:
+        st, outs = b.step(params, bp.get(b.name), states[b.name],
+                          {k: sig[k] for k in b.inputs})
+        new[b.name] = st
+        sig.update(outs)
+    return new, jnp.concatenate([sig["u_b"], sig["tau_cmd"]])
 
-    def rebuild(vec):
-        out, off, it = [], 0, iter(range(len(fl)))
-        for v, k in zip(leaves, is_f, strict=True):
-            if k:
-                i = next(it)
-                out.append(vec[off:off + sizes[i]].reshape(shapes[i]))
-                off += sizes[i]
-            else:
-                out.append(v)
-        return jax.tree.unflatten(treedef, out)
 
-    return flat, rebuild
+def _control_leaves(params, bp: dict, exo: dict, states: dict, x):
+    """:func:`_control` with the new states as their leaves (a list: an exported program's
+    outputs must be plain containers)."""
+    new, u = _control(params, bp, exo, states, x)
+    return jax.tree.leaves(new), u
+
+
+def _control_program(params, bp: dict, args: tuple) -> Callable:
+    """:func:`_control` with ``params`` and ``bp`` fixed, compiled once for both arm modes
+    (the mode is an exogenous signal, an argument) and kept in the exported-program cache
+    (:func:`tandemarm.xla.exported`: a later process skips tracing): ``call(exo, states, x)``
+    for arguments shaped like ``args``."""
+    treedef = jax.tree.structure(args[1])
+    fn = functools.partial(_control_leaves, params, bp)
+    prog = xla.exported("wbc-control", fn, args)
+    if prog is None:
+        run = jax.jit(fn)
+    else:  # arrays as NumPy: a weak-typed leaf (an output fed back) would make jit trace anew
+        run = lambda *a: prog[0](*(np.asarray(v) for v in jax.tree.leaves(a)))  # noqa: E731
+
+    def call(exo, states, x):
+        leaves, u = run(exo, states, x)
+        return jax.tree.unflatten(treedef, leaves), u
+
+    return call
 
 
 def linear_loop(params, design, *, mode: str = "joint", model: str = "central",
@@ -134,7 +175,6 @@ def linear_loop(params, design, *, mode: str = "joint", model: str = "central",
     Ac, Bc = plant_model(params, design, model)
     Phi, Gam = _zoh(Ac, Bc, ts)
     bp = wbc_block_params(design)
-    blocks = [imu_block(0), estimator_block(), wbc_block()]
     x0 = jnp.asarray(design.x_trim, dtype=float)
     ee = jnp.zeros(9)
     if mode == "task":
@@ -143,50 +183,44 @@ def linear_loop(params, design, *, mode: str = "joint", model: str = "central",
     exo = {"p_ref": x0[jnp.array([0, 1, 2, 5])], "q_ref": q_ref, "ee_ref": ee,
            "ee_mode": jnp.asarray(1.0 if mode == "task" else 0.0),
            "payload_est": jnp.asarray(0.0), "imu_noise": jnp.zeros(3)}
-    names = [b.name for b in blocks]
+    names = [b.name for b in _BLOCKS]
+    exo = jax.tree.map(lambda v: np.asarray(v, dtype=float), exo)
+    x0 = np.asarray(x0)
+    states = jax.tree.map(np.asarray, {b.name: b.init(params, bp.get(b.name)) for b in _BLOCKS})
+    control = _control_program(params, bp, (exo, states, x0))
+    # the blocks' states at a steady hover (filters converged): the same compiled step,
+    # sample by sample
+    for _ in range(round(settle_s / ts)):
+        states = control(exo, states, x0)[0]
+    leaves, treedef = jax.tree.flatten(jax.tree.map(np.asarray, states))
+    is_f = [np.issubdtype(v.dtype, np.floating) for v in leaves]
+    flat_s = np.concatenate([v.ravel() for v, k in zip(leaves, is_f, strict=True) if k])
+    ns, nx = flat_s.size, 18
 
-    def control(states, x):
-        sig = dict(exo)
-        sig["x"] = x
-        sig["y"] = x
-        new = {}
-        for b in blocks:
-            st, outs = b.step(params, bp.get(b.name), states[b.name],
-                              {k: sig[k] for k in b.inputs})
-            new[b.name] = st
-            sig.update(outs)
-        return new, jnp.concatenate([sig["u_b"], sig["tau_cmd"]])
-
-    states = {b.name: b.init(params, bp.get(b.name)) for b in blocks}
-    n_settle = round(settle_s / ts)
-
-    @jax.jit
-    def settle(st):
-        def body(s, _):
-            return control(s, x0)[0], None
-
-        return jax.lax.scan(body, st, None, length=n_settle)[0]
-
-    states = settle(states)
-    flat_s, rebuild = _split(states)
-    ns, nx = flat_s.shape[0], 18
-
-    @jax.jit
-    def step(z):
-        x, sv = z[:nx], z[nx:]
-        new, u = control(rebuild(sv), x)
-        return jnp.concatenate([_split(new)[0], u])
+    def step(z: np.ndarray) -> np.ndarray:
+        """[x, the float states] → [the float states after one sample, u]."""
+        out, off = [], nx
+        for v, k in zip(leaves, is_f, strict=True):
+            if k:
+                out.append(z[off:off + v.size].reshape(v.shape))
+                off += v.size
+            else:  # counters and flags: as settled
+                out.append(v)
+        new, u = control(exo, jax.tree.unflatten(treedef, out), z[:nx])
+        new_l = jax.tree.leaves(new)
+        return np.concatenate([np.ravel(v) for v, k in zip(new_l, is_f, strict=True) if k]
+                              + [np.asarray(u)])
 
     # the Jacobian by central differences of the compiled step (one compilation; forward-mode
     # differentiation of the whole controller compiles for many minutes): the step is smooth
     # at hover (no limit active), and a relative step of 1e-6 leaves errors near 1e-9
-    z0 = np.asarray(jnp.concatenate([x0, flat_s]))
+    z0 = np.concatenate([x0, flat_s])
     hz = 1e-6 * np.maximum(np.abs(z0), 1e-2)
     cols = []
     for i in range(z0.size):
         e = np.zeros_like(z0)
         e[i] = hz[i]
-        cols.append((np.asarray(step(z0 + e)) - np.asarray(step(z0 - e))) / (2 * hz[i]))
+        cols.append((step(z0 + e) - step(z0 - e)) / (2 * hz[i]))
     J = np.stack(cols, axis=1)
     Js, Ju = J[:ns], J[ns:]
     n = nx + ns
