@@ -101,3 +101,57 @@ def test_gripper_target_moves_with_the_vehicle(params):
     assert np.allclose(cumulative_trapezoid(ee[:, 6:9], dx=TS, axis=0, initial=0.0),
                        ee[:, 3:6] - ee[0, 3:6], atol=1e-3)
     assert np.all(sig["ee_mode"] == 1.0)
+
+
+def test_random_joint_motion_is_the_chain_stepped_sample_by_sample(params):
+    """Scenario 2's joint references (built vectorised) equal the filter chain stepped one
+    sample at a time from the same random stream, bit for bit; the rates are the angles'
+    derivatives; the angles stay inside the joint limits less the margin."""
+    import math
+
+    import scipy.linalg
+
+    from tandemarm.sim.scenarios import (
+        JOINT_CORNER_HZ,
+        JOINT_MARGIN_DEG,
+        random_joint_motion,
+        smoothstep,
+    )
+
+    n, seed = 1500, 7
+    got = random_joint_motion(params, n, TS, seed)
+    # the reference: the chain of the module docstring, one sample at a time
+    rng = np.random.default_rng(seed)
+    tau = 1.0 / (2 * math.pi * JOINT_CORNER_HZ)
+    A = (np.diag([-1.0, -1.0, -1.0]) + np.diag([1.0, 1.0], -1)) / tau
+    Bw = np.array([1.0 / tau, 0.0, 0.0])
+    Phi = scipy.linalg.expm(A * TS)
+    P = scipy.linalg.solve_continuous_lyapunov(A, -np.outer(Bw, Bw))
+    Lq = np.linalg.cholesky(P - Phi @ P @ Phi.T + 1e-18 * np.eye(3))
+    scale = 1.0 / math.sqrt(P[2, 2])
+    lo = np.asarray(params.arm.q_min) + math.radians(JOINT_MARGIN_DEG)
+    hi = np.asarray(params.arm.q_max) - math.radians(JOINT_MARGIN_DEG)
+    c, h, q0 = 0.5 * (lo + hi), 0.5 * (hi - lo), np.asarray(params.arm.q0)
+    w, wd, wdd = smoothstep(np.arange(n) * TS, 0.0, 3.0)
+    x = np.linalg.cholesky(P + 1e-18 * np.eye(3)) @ rng.standard_normal((3, 3))
+    ref = np.zeros((n, 9))
+    for k in range(n):
+        s, sd, sdd = x[2] * scale, (A @ x)[2] * scale, ((A @ A) @ x)[2] * scale
+        th = np.tanh(s)
+        g, gd = c + h * th, h * (1 - th**2) * sd
+        gdd = h * ((1 - th**2) * sdd - 2 * th * (1 - th**2) * sd**2)
+        ref[k, 0:3] = q0 + w[k] * (g - q0)
+        ref[k, 3:6] = wd[k] * (g - q0) + w[k] * gd
+        ref[k, 6:9] = wdd[k] * (g - q0) + 2 * wd[k] * gd + w[k] * gdd
+        x = Phi @ x + Lq @ rng.standard_normal((3, 3))
+    np.testing.assert_array_equal(got, ref)
+    # the rates are the angles' derivatives (after the 3 s ramp-in; central differences,
+    # 1.0-1.4e-3 of the largest rate over seeds 0-5; the accelerations carry the chain's
+    # noise-driven state, rough at the sample scale, and are checked by the reference above)
+    qd_fd = (got[2:, 0:3] - got[:-2, 0:3]) / (2 * TS)
+    err = np.abs(qd_fd[399:n - 2] - got[400:n - 1, 3:6]).max()
+    assert err < 3e-3 * np.abs(got[:, 3:6]).max()
+    # between the initial posture and the band inside the limits (the ramp-in blends them)
+    assert np.all(got[:, 0:3] >= np.minimum(lo, q0) - 1e-12)
+    assert np.all(got[:, 0:3] <= np.maximum(hi, q0) + 1e-12)
+    assert np.all((got[300:, 0:3] > lo) & (got[300:, 0:3] < hi))  # after the ramp: inside

@@ -200,20 +200,25 @@ def random_joint_motion(params: Params, n: int, ts: float, seed: int,
     q0 = np.asarray(params.arm.q0)
     t = np.arange(n) * ts
     w, wd, wdd = smoothstep(t, 0.0, ramp_s)
-    out = np.zeros((n, 9))
     x = np.linalg.cholesky(P + 1e-18 * np.eye(3)) @ rng.standard_normal((3, 3))  # 3 joints
+    eta = rng.standard_normal((n, 3, 3))  # the stream of n draws of (3, 3), in order
+    drive = Lq @ eta
+    X = np.empty((n, 3, 3))  # the chain's states per sample (state, joint)
     for k in range(n):
-        s = x[2] * scale
-        sd = (A @ x)[2] * scale  # ṡ = (x2 − x3)/τ, exact (no noise in the x3 row)
-        sdd = (A @ A @ x)[2] * scale  # s̈ (the noise enters x1 only)
-        th = np.tanh(s)
-        g = c + h * th
-        gd = h * (1 - th**2) * sd
-        gdd = h * ((1 - th**2) * sdd - 2 * th * (1 - th**2) * sd**2)
-        out[k, 0:3] = q0 + w[k] * (g - q0)
-        out[k, 3:6] = wd[k] * (g - q0) + w[k] * gd
-        out[k, 6:9] = wdd[k] * (g - q0) + 2 * wd[k] * gd + w[k] * gdd
-        x = Phi @ x + Lq @ rng.standard_normal((3, 3))
+        X[k] = x
+        x = Phi @ x + drive[k]
+    s = X[:, 2] * scale
+    sd = (A @ X)[:, 2] * scale  # ṡ = (x2 − x3)/τ, exact (no noise in the x3 row)
+    sdd = ((A @ A) @ X)[:, 2] * scale  # s̈ (the noise enters x1 only)
+    th = np.tanh(s)
+    g = c + h * th
+    gd = h * (1 - th**2) * sd
+    gdd = h * ((1 - th**2) * sdd - 2 * th * (1 - th**2) * sd**2)
+    w, wd, wdd = w[:, None], wd[:, None], wdd[:, None]
+    out = np.empty((n, 9))
+    out[:, 0:3] = q0 + w * (g - q0)
+    out[:, 3:6] = wd * (g - q0) + w * gd
+    out[:, 6:9] = wdd * (g - q0) + 2 * wd * gd + w * gdd
     return out
 
 
