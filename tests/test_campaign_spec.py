@@ -219,3 +219,37 @@ def test_grid_needs_choices():
                                         "high": 0.1}
     with pytest.raises(SpecError, match=r"must be dist = \"choice\" \(not: \['vehicle.mass'\]"):
         parse_campaign(raw)
+
+
+def test_a_run_is_prepared_once_for_every_controller(campaign, monkeypatch):
+    """The runner flies batch k of every controller before batch k + 1, and a process keeps
+    the prepared runs (vehicle, trim, mission signals): the second controller's batch
+    prepares nothing again; another design trim or campaign is prepared anew; the table
+    stays within its bound."""
+    from types import SimpleNamespace
+
+    from tandemarm.campaign import batch as bt
+    from tandemarm.campaign.runner import _batches
+
+    order = _batches(campaign, set(), 20)
+    assert [(c, ch[0]) for c, ch in order] == [("bc", 0), ("wbc", 0), ("bc", 20), ("wbc", 20),
+                                              ("bc", 40), ("wbc", 40)]
+    calls = []
+    real = bt._prepare
+    monkeypatch.setattr(bt, "_prepare", lambda *a: calls.append(a[2].index) or real(*a))
+    monkeypatch.setattr(bt, "_LANES", bt.OrderedDict())
+    from tandemarm.trim import hover_trim
+
+    design = SimpleNamespace(x_trim=np.asarray(hover_trim(campaign.nominal).x))
+    digest = campaign.digest
+    first = [bt._prepared(campaign, digest, design, i, 0.01, 3) for i in range(3)]
+    again = [bt._prepared(campaign, digest, design, i, 0.01, 3) for i in range(3)]
+    assert calls == [0, 1, 2] and all(a is b for a, b in zip(first, again, strict=True))
+    assert not first[0].error and first[0].exo[0]["q_ref"].shape[1] == 9
+    other = SimpleNamespace(x_trim=design.x_trim + 1e-3)
+    bt._prepared(campaign, digest, other, 0, 0.01, 3)
+    assert calls == [0, 1, 2, 0] and len(bt._LANES) == 3  # the oldest went
+    bt._prepared(campaign, digest, design, 0, 0.01, 3)
+    assert calls == [0, 1, 2, 0, 0]
+    bt._prepared(campaign, "another campaign's digest", design, 0, 0.01, 3)
+    assert calls == [0, 1, 2, 0, 0, 0]

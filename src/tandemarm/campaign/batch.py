@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections import OrderedDict
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -219,6 +220,33 @@ def _prepare(campaign: Campaign, design, draw: RunDraw, ts: float) -> _Lane:
     return lane
 
 
+#: Prepared runs kept in this process (:func:`_prepared`), the most recent first to stay: the
+#: runner flies a chunk of runs with every controller before the next chunk, so each
+#: controller after the first finds the chunk's missions built. Bounded (one scenario-2 run's
+#: signals are ≈ 2.5 MB), so memory stays bounded by the batch, not the campaign.
+LANES_KEPT = 32
+
+_LANES: OrderedDict[tuple, _Lane] = OrderedDict()
+
+
+def _prepared(campaign: Campaign, digest: str, design, index: int, ts: float,
+              kept: int = LANES_KEPT) -> _Lane:
+    """:func:`_prepare` of run ``index``, from :data:`_LANES` where the same campaign
+    (``digest``, :attr:`Campaign.digest`), run, sample time and design trim (all that a
+    prepared run depends on) was prepared before in this process; at most ``kept`` runs stay."""
+    trim = np.asarray(design.x_trim, float)
+    key = (digest, index, ts, trim.tobytes())
+    lane = _LANES.get(key)
+    if lane is None:
+        lane = _prepare(campaign, design, campaign.draw(index), ts)
+        _LANES[key] = lane
+        while len(_LANES) > kept:
+            _LANES.popitem(last=False)
+    else:
+        _LANES.move_to_end(key)
+    return lane
+
+
 def _stack_tree(tree: Any, n: int) -> Any:
     return jax.tree.map(lambda a: np.repeat(np.asarray(a)[None], n, axis=0), tree)
 
@@ -258,7 +286,9 @@ def fly_batch(campaign: Campaign, controller: str, design, indices: Sequence[int
                          f"allowed 1 … {batch_size}")
     ctrl = registered(controller)
     ts = float(design.ts)
-    lanes = [_prepare(campaign, design, campaign.draw(i), ts) for i in indices]
+    digest = campaign.digest
+    kept = max(LANES_KEPT, batch_size)  # a whole batch, or the next controller finds none
+    lanes = [_prepared(campaign, digest, design, i, ts, kept) for i in indices]
     good = [ln for ln in lanes if not ln.error]
     out = BatchOut(controller, [])
     if good:

@@ -166,10 +166,12 @@ def _chunks(indices: list[int], size: int) -> Iterable[list[int]]:
 def _batches(campaign: Campaign, done: set[tuple[str, int]], batch_size: int
              ) -> list[tuple[str, list[int]]]:
     """The missing runs in their batches: batch k of a controller is indices
-    [k·size, (k+1)·size), so a resumed campaign flies the same batches."""
+    [k·size, (k+1)·size), so a resumed campaign flies the same batches; batch k of every
+    controller before batch k + 1 (a process builds each run's mission once,
+    :func:`tandemarm.campaign.batch.fly_batch`)."""
     out = []
-    for c in campaign.controllers:
-        for k in range(0, campaign.runs, batch_size):
+    for k in range(0, campaign.runs, batch_size):
+        for c in campaign.controllers:
             chunk = [i for i in range(k, min(k + batch_size, campaign.runs))
                      if (c, i) not in done]
             if chunk:
