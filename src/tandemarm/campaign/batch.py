@@ -222,9 +222,10 @@ def _prepare(campaign: Campaign, design, draw: RunDraw, ts: float) -> _Lane:
 
 #: Prepared runs kept in this process (:func:`_prepared`), the most recent first to stay: the
 #: runner flies a chunk of runs with every controller before the next chunk, so each
-#: controller after the first finds the chunk's missions built. Bounded (one scenario-2 run's
-#: signals are ≈ 2.5 MB), so memory stays bounded by the batch, not the campaign.
-LANES_KEPT = 32
+#: controller after the first finds the chunk's missions built. At least a batch is kept
+#: (:func:`fly_batch`); a scenario-2 run's signals and references are ≈ 3.4 MB, so memory stays
+#: bounded by the batch, not the campaign.
+LANES_KEPT = 16
 
 _LANES: OrderedDict[tuple, _Lane] = OrderedDict()
 
