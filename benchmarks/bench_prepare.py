@@ -3,7 +3,8 @@
 * ``random_joint_motion``: scenario 2's joint references, 60 s at T_s = 0.01 s (6,000
   samples), per call, the median of 5 seeds;
 * a campaign run's preparation (``campaign.batch._prepare``: the drawn vehicle, its hover
-  trim, the mission's signals), scenario 2 with the mass ±10 %, per run, the median of 8;
+  trim, the mission's signals), scenarios 2 and 3.3 with the mass ±10 %, per run, the median
+  of 8 after a first (which compiles the gripper targets' program);
 * with ``--wbc``: the whole-body controller's sampled-loop linearisation
   (``sim.wbc_analysis.linear_loop``), joint then task mode, in one process, the persistent
   compilation cache on (as ``tandemarm design-wbc`` runs it; a first call compiles or loads).
@@ -56,21 +57,22 @@ def child(wbc: bool) -> dict:
     from tandemarm.campaign.spec import parse_campaign
     from tandemarm.trim import hover_trim
 
-    camp = parse_campaign({
-        "campaign": {"mission": "2", "controllers": ["bc"], "runs": 16, "seed": 0},
-        "uncertain": {"vehicle.mass": {"dist": "uniform", "relative": True, "low": -0.1,
-                                       "high": 0.1}}})
+    for mission in ("2", "3.3"):
+        camp = parse_campaign({
+            "campaign": {"mission": mission, "controllers": ["bc"], "runs": 16, "seed": 0},
+            "uncertain": {"vehicle.mass": {"dist": "uniform", "relative": True, "low": -0.1,
+                                           "high": 0.1}}})
 
-    class _Design:  # what a run's preparation reads of a design
-        x_trim = np.asarray(hover_trim(camp.nominal).x)
+        class _Design:  # what a run's preparation reads of a design
+            x_trim = np.asarray(hover_trim(camp.nominal).x)
 
-    bt._prepare(camp, _Design, camp.draw(0), 0.01)  # first-call imports
-    ts = []
-    for i in range(1, 9):
-        t0 = time.perf_counter()
-        bt._prepare(camp, _Design, camp.draw(i), 0.01)
-        ts.append(time.perf_counter() - t0)
-    out["prepare_run_s"] = statistics.median(ts)
+        bt._prepare(camp, _Design, camp.draw(0), 0.01)  # first-call imports and compiles
+        ts = []
+        for i in range(1, 9):
+            t0 = time.perf_counter()
+            bt._prepare(camp, _Design, camp.draw(i), 0.01)
+            ts.append(time.perf_counter() - t0)
+        out[f"prepare_{mission}_s"] = statistics.median(ts)
 
     if wbc:
         from tandemarm.control.wbc import design_wbc
@@ -88,7 +90,8 @@ def child(wbc: bool) -> dict:
 
 
 FIGURES = {"joint_motion_s": ("random_joint_motion, 6,000 samples", 1e3, "ms"),
-           "prepare_run_s": ("campaign run prepared (scenario 2)", 1e3, "ms"),
+           "prepare_2_s": ("campaign run prepared (scenario 2)", 1e3, "ms"),
+           "prepare_3.3_s": ("campaign run prepared (scenario 3.3)", 1e3, "ms"),
            "linear_loop_joint_s": ("WBC linear_loop, joint mode (first)", 1.0, "s"),
            "linear_loop_task_s": ("WBC linear_loop, task mode (second)", 1.0, "s")}
 

@@ -155,3 +155,26 @@ def test_random_joint_motion_is_the_chain_stepped_sample_by_sample(params):
     assert np.all(got[:, 0:3] >= np.minimum(lo, q0) - 1e-12)
     assert np.all(got[:, 0:3] <= np.maximum(hi, q0) + 1e-12)
     assert np.all((got[300:, 0:3] > lo) & (got[300:, 0:3] < hi))  # after the ramp: inside
+
+
+def test_gripper_targets_are_the_kinematics_and_its_derivatives(params):
+    """The compiled gripper path and target (scenario 3's, the missions'): the position is
+    the forward kinematics row by row, the velocity and acceleration its time derivatives
+    along the joint path (central differences of the position, O(T²))."""
+    from tandemarm.sim.scenarios import _gripper_targets, build_scenario, gripper_path
+
+    run = build_scenario("3.1", params, ts=TS).runs[0]
+    q = run.q_ref
+    rows = [0, 700, 1234, q.shape[0] - 1]
+    path = np.asarray(gripper_path(params.arm, q[:, :3]))
+    for k in rows:
+        np.testing.assert_allclose(path[k], np.asarray(end_effector(params.arm, q[k, :3])),
+                                   rtol=0, atol=1e-15)
+    origin = np.array([0.1, -0.2, -2.0])
+    tg = _gripper_targets(params, q, origin)
+    np.testing.assert_allclose(tg[:, 0:3], path + origin, rtol=0, atol=1e-15)
+    vel_fd = (tg[2:, 0:3] - tg[:-2, 0:3]) / (2 * TS)
+    acc_fd = (tg[2:, 3:6] - tg[:-2, 3:6]) / (2 * TS)
+    assert np.abs(tg[:, 3:6]).max() > 0.05  # the path moves
+    assert np.abs(vel_fd - tg[1:-1, 3:6]).max() < 1e-3 * np.abs(tg[:, 3:6]).max()
+    assert np.abs(acc_fd - tg[1:-1, 6:9]).max() < 2e-2 * np.abs(tg[:, 6:9]).max()

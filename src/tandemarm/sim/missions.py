@@ -50,8 +50,6 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from tandemarm.params import Params
@@ -61,6 +59,7 @@ from tandemarm.sim.scenarios import (
     STEP_T,
     RunSpec,
     Scenario,
+    gripper_path,
     smoothstep,
 )
 
@@ -149,7 +148,6 @@ def build_mission(raw: Any, params: Params, *, ts: float = 0.01):
         Naming the field and what is allowed.
     """
     from tandemarm.control.arm import UnreachableError, inverse_kinematics
-    from tandemarm.model.multibody import end_effector
 
     if not isinstance(raw, Mapping):
         raise MissionError("mission: a table ([mission]: duration, gripper, vehicle, grasp)")
@@ -211,7 +209,7 @@ def build_mission(raw: Any, params: Params, *, ts: float = 0.01):
         tg = _num(f"{where}.t", g["t"], 0.0, duration)
         mg = _num(f"{where}.mass", g["mass"], 0.0, float(params.arm.payload_max))
         payload[t >= tg] = mg
-    path = np.asarray(jax.vmap(lambda qq: end_effector(params.arm, qq))(jnp.asarray(q[:, :3])))
+    path = np.asarray(gripper_path(params.arm, q[:, :3]))
     p_ref = np.zeros((n, 4))
     p_ref[:, 0:3] = base[:, 0:3]
     run = RunSpec("user", p_ref, q, payload, payload.copy(), np.zeros((n, 3)),

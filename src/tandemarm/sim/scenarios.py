@@ -48,6 +48,7 @@ which tandemarm's whole-body controller tracks.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import time
@@ -58,6 +59,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import Array
 
 from tandemarm.control.arm import inverse_kinematics
 from tandemarm.control.composite import placeholder_design, retune_for_l1
@@ -246,8 +248,7 @@ def ee_path(params: Params, n: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
         q[seg, 3:6] = d[seg, None] * (b - a)
         q[seg, 6:9] = dd[seg, None] * (b - a)
         t0 += EE_MOVE_S + EE_DWELL_S
-    path = np.asarray(jax.vmap(lambda qq: end_effector(params.arm, qq))(jnp.asarray(q[:, :3])))
-    return path, q
+    return np.asarray(gripper_path(params.arm, q[:, :3])), q
 
 
 def build_scenario(name: str, params: Params, *, ts: float = 0.01, seed: int = 0,
@@ -287,8 +288,7 @@ def build_scenario(name: str, params: Params, *, ts: float = 0.01, seed: int = 0
         v, vd, vdd = smoothstep(t, PUSH_MOVE_T, EE_MOVE_S)  # from the rest posture
         q = np.concatenate([q0 + v[:, None] * (qh - q0), vd[:, None] * (qh - q0),
                             vdd[:, None] * (qh - q0)], axis=1)
-        path = np.asarray(jax.vmap(lambda qq: end_effector(params.arm, qq))(
-            jnp.asarray(q[:, :3])))
+        path = np.asarray(gripper_path(params.arm, q[:, :3]))
         on = ((t >= PUSH_ON) & (t < PUSH_OFF)).astype(float)
         runs = tuple(RunSpec(label, np.zeros((n, 4)), q, zeros, zeros, calm,
                              ee_ref=np.array(path),
@@ -364,20 +364,31 @@ def _check_args(names, controllers, seed) -> tuple[list[str], tuple[str, ...]]:
     return names, controllers
 
 
+@jax.jit
+def gripper_path(arm, q: Array) -> Array:
+    """Forward kinematics of a joint path: the gripper position (N, 3) [m] in Σb for the
+    joint angles ``q`` (N, 3) [rad] (one compiled program per path length; evaluated op by
+    op, a 6,000-sample path took ≈ 0.3 s)."""
+    return jax.vmap(end_effector, in_axes=(None, 0))(arm, q)
+
+
+def _gripper_target_row(arm, row: Array) -> Array:
+    fk = functools.partial(end_effector, arm)
+    qq, qd, qdd = row[0:3], row[3:6], row[6:9]
+    pos, vel = jax.jvp(fk, (qq,), (qd,))
+    _, jdqd = jax.jvp(lambda z: jax.jvp(fk, (z,), (qd,))[1], (qq,), (qd,))
+    return jnp.concatenate([pos, vel, gripper_jacobian(arm, qq) @ qdd + jdqd])
+
+
+_gripper_target_rows = jax.jit(jax.vmap(_gripper_target_row, in_axes=(None, 0)))
+
+
 def _gripper_targets(params: Params, q: np.ndarray, origin: np.ndarray) -> np.ndarray:
     """Gripper target (N, 9) [p, ṗ, p̈] in the earth frame for the joint path ``q`` (N, 9)
     flown from the ideal hover pose at ``origin`` (level, heading 0): the forward kinematics
-    and its exact time derivatives (J q̇, J q̈ + J̇ q̇)."""
-    def fk(z):
-        return end_effector(params.arm, z)
-
-    def one(row):
-        qq, qd, qdd = row[0:3], row[3:6], row[6:9]
-        pos, vel = jax.jvp(fk, (qq,), (qd,))
-        _, jdqd = jax.jvp(lambda z: jax.jvp(fk, (z,), (qd,))[1], (qq,), (qd,))
-        return jnp.concatenate([pos, vel, gripper_jacobian(params.arm, qq) @ qdd + jdqd])
-
-    out = np.array(jax.vmap(one)(jnp.asarray(q)))
+    and its exact time derivatives (J q̇, J q̈ + J̇ q̇); compiled (op by op, ≈ 1 s per
+    run)."""
+    out = np.array(_gripper_target_rows(params.arm, np.asarray(q, float)))
     out[:, 0:3] += np.asarray(origin, float)[None, :]
     return out
 
