@@ -276,3 +276,51 @@ def test_markdown_without_metrics_computes_them(results):
     ours = _rmse_table3(res.traj[("random joints", "bc")])
     line = next(ln for ln in md.splitlines() if ln.startswith("| BC (ours) |"))
     assert f"{ours['y']:.4f}" in line
+
+
+def test_the_metrics_kernel_warmed_in_a_thread_compiles_nothing_more(params):
+    """``metrics.warm_per_sample_batch`` (run in a thread beside the loop's compilation by
+    ``run_scenarios``) leaves the per-sample kernel compiled for the batch's shapes: the
+    call that follows compiles nothing and loads nothing from the persistent cache (no
+    compilation event at all); its outputs have the batch's shapes and are finite."""
+    import threading
+
+    import jax
+
+    from tandemarm.sim import metrics as met
+    from tandemarm.trim import hover_trim
+
+    b, n = 2, 37  # a shape no other test uses: compiled here
+    tr = hover_trim(params)
+    shapes = (jax.ShapeDtypeStruct((b, n + 1, 18), float),
+              {"omega": jax.ShapeDtypeStruct((b, n, 4), float),
+               "delta": jax.ShapeDtypeStruct((b, n, 2), float),
+               "tau": jax.ShapeDtypeStruct((b, n, 3), float)},
+              jax.ShapeDtypeStruct((b, n), bool))
+    exo = {"wind": np.zeros((b, n, 3)), "payload": np.zeros((b, n))}
+    t = threading.Thread(target=met.warm_per_sample_batch, args=(params, shapes, exo))
+    t.start()
+    t.join()
+    seen: list[float] = []
+
+    def listen(event: str, secs: float, **_) -> None:
+        if "compil" in event:  # a compilation, or a load from the persistent cache
+            seen.append(event)
+
+    rng = np.random.default_rng(0)
+    x = np.repeat(np.asarray(tr.x)[None, None], n + 1, 1).repeat(b, 0)
+    x[..., 6:9] += 0.1 * rng.standard_normal((b, n + 1, 3))
+    sig = {"omega": np.full((b, n, 4), 500.0), "delta": np.zeros((b, n, 2)),
+           "tau": np.zeros((b, n, 3)), **exo}
+
+    class _D:
+        x_trim, ub_trim = np.asarray(tr.x), np.asarray(tr.ub)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        (ee, xdot, F, M), _ = met.per_sample_batch(params, _D, x, sig)
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert not seen, seen
+    assert ee.shape == (b, n, 3) and xdot.shape == (b, n, 18) and F.shape == M.shape == (b, n, 3)
+    assert np.all(np.isfinite(xdot)) and np.abs(xdot).max() > 0

@@ -130,6 +130,11 @@ def test_loop_run_through_the_cache_equals_the_traced_loop(programs, params, mon
     info = again.compile(params, bp, x0, exo, batched=True)
     assert info[0].shape == res.x.shape and set(info[1]) == set(sigs)
     assert not _EXPORTS
+    # the shapes alone, from the program's signature (nothing compiled or traced again)
+    shapes = again.output_shapes(params, bp, x0, exo, batched=True)
+    assert shapes[0].shape == res.x.shape and shapes[2].shape == res.ok.shape
+    assert {k: v.shape for k, v in shapes[1].items()} == {k: v.shape for k, v in sigs.items()}
+    assert not _EXPORTS
 
 
 def test_the_oldest_programs_go_beyond_the_bound(programs, monkeypatch):

@@ -388,6 +388,23 @@ class Loop:
         lowered.compile()
         return lowered.out_info
 
+    def output_shapes(self, params: Params, bparams: Mapping[str, Any], x0,
+                      exo: Mapping[str, Any], *, batched: bool = False,
+                      batch_params: bool = False):
+        """The shapes of :meth:`run`'s outputs ``(x, signals, ok)``
+        (``jax.ShapeDtypeStruct``) for these inputs, without compiling: from the exported
+        program (its traced form, from the cache or traced now, as :meth:`run` would), else
+        by tracing the loop."""
+        exo_j, x0, _ = self._inputs(x0, exo, batched)
+        self._check_batch_params(batched, batch_params)
+        prog = self._program((params, bparams, x0, exo_j), batched, batch_params)
+        if prog is None:
+            return jax.eval_shape(functools.partial(self._run, batched=batched,
+                                                    batch_params=batch_params),
+                                  params, bparams, x0, exo_j)
+        call, leaves = prog
+        return jax.eval_shape(call, *leaves)
+
     def run(self, params: Params, bparams: Mapping[str, Any], x0, exo: Mapping[str, Any], *,
             batched: bool = False, batch_params: bool = False, check: bool = True
             ) -> LoopResult:

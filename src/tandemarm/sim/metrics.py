@@ -53,6 +53,7 @@ __all__ = [
     "rmse",
     "scenario_metrics",
     "step_response",
+    "warm_per_sample_batch",
 ]
 
 _L1_STATES = ("u", "v", "w", "p", "q", "r", "phi", "theta")
@@ -169,6 +170,27 @@ def compile_per_sample_batch(params: Params, shapes, exo: dict[str, np.ndarray])
         _per_sample.lower(*args).compile()
     else:
         prog[0].lower(*prog[1]).compile()
+
+
+def warm_per_sample_batch(params: Params, shapes, exo: dict[str, np.ndarray]) -> None:
+    """Compile :func:`per_sample_batch`'s kernel into this process's in-memory cache by
+    calling it once on zeros shaped like a batched run's outputs ``shapes``
+    (:meth:`~tandemarm.sim.closed_loop.Loop.output_shapes`) and signals ``exo``: run in a
+    thread beside the loop's own compilation (:func:`tandemarm.sim.scenarios.run_scenarios`),
+    so the two compile at once on two cores."""
+    xs, sigs, _ = shapes
+    b, n = sigs["omega"].shape[:2]
+
+    def z(shape):
+        return np.zeros((b * n, *shape[2:]))
+
+    try:
+        _call_per_sample(params, z(xs.shape),
+                         *(z(sigs[k].shape) for k in ("omega", "delta", "tau")),
+                         *(z(np.shape(exo[k])) for k in ("wind", "payload")), np.zeros(18),
+                         np.zeros(4))
+    except Exception:  # a warm-up: the real call after the run raises it again
+        pass
 
 
 def derived(params: Params, design, tr: dict[str, np.ndarray], pre=None

@@ -51,6 +51,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -587,7 +588,16 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
         say(f"simulating {len(b.jobs)} runs x {b.n_max * ts:g} s in one batch (compiling the "
             "loop first, ~10-30 s, unless compile_scenarios did)")
         t0 = time.perf_counter()
-        res = b.loop.run(params, b.bp, b.x0, b.exo, batched=True, check=False)
+        # the metrics' kernel compiles in a thread while the loop compiles (XLA leaves the
+        # interpreter free): two compilations at once on two cores
+        shapes = b.loop.output_shapes(params, b.bp, b.x0, b.exo, batched=True)
+        warm = threading.Thread(target=met.warm_per_sample_batch, args=(params, shapes, b.exo),
+                                name="tandemarm-metrics-compile", daemon=True)
+        warm.start()
+        try:
+            res = b.loop.run(params, b.bp, b.x0, b.exo, batched=True, check=False)
+        finally:  # never leave XLA compiling in a thread of an exiting process (Ctrl-C)
+            warm.join()
         say(f"simulated in {time.perf_counter() - t0:.1f} s; post-processing: end effector, "
             "disturbances, metrics")
         ref_design = designs[b.jobs[0][2]]
