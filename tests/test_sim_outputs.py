@@ -324,3 +324,32 @@ def test_the_metrics_kernel_warmed_in_a_thread_compiles_nothing_more(params):
     assert not seen, seen
     assert ee.shape == (b, n, 3) and xdot.shape == (b, n, 18) and F.shape == M.shape == (b, n, 3)
     assert np.all(np.isfinite(xdot)) and np.abs(xdot).max() > 0
+
+
+def test_work_beside_a_block_is_joined_and_its_error_raised():
+    """``scenarios._beside``: the thread has finished when the block ends, and its
+    exception is raised in the caller's thread then (also when the block raised)."""
+    import threading
+    import time
+
+    from tandemarm.sim.scenarios import _beside
+
+    done = threading.Event()
+
+    def slow():
+        time.sleep(0.2)
+        done.set()
+
+    with _beside(slow):
+        pass
+    assert done.is_set()
+
+    def bad():
+        raise ValueError("from the thread")
+
+    with pytest.raises(ValueError, match="from the thread"), _beside(bad):
+        time.sleep(0.05)
+    done.clear()
+    with pytest.raises(KeyError), _beside(slow):
+        raise KeyError("the block's")
+    assert done.is_set()

@@ -48,12 +48,13 @@ which tandemarm's whole-body controller tracks.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import itertools
 import math
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -518,9 +519,34 @@ def compile_scenarios(names: Sequence[str], params: Params | None = None, *,
     for b in batches:
         say(f"compiling the loop for {len(b.jobs)} runs x {b.n_max * b.loop.ts:g} s ahead of "
             "the design")
-        shapes = b.loop.compile(params, b.bp, b.x0, b.exo, batched=True)
-        met.compile_per_sample_batch(params, shapes, b.exo)
+        shapes = b.loop.output_shapes(params, b.bp, b.x0, b.exo, batched=True)
+        with _beside(met.compile_per_sample_batch, params, shapes, b.exo):
+            b.loop.compile(params, b.bp, b.x0, b.exo, batched=True)
     return time.perf_counter() - t0
+
+
+@contextlib.contextmanager
+def _beside(fn: Callable, *args) -> Iterator[None]:
+    """Run ``fn(*args)`` in a thread while the block runs (XLA compiles without holding the
+    interpreter, so two compilations proceed at once on two cores); joined when the block
+    ends, whether it returns or raises (no compilation is left running in a thread of an
+    exiting process), and ``fn``'s exception raised then."""
+    err: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            fn(*args)
+        except BaseException as e:  # handed to the caller's thread
+            err.append(e)
+
+    th = threading.Thread(target=target, name=f"tandemarm-{fn.__name__}", daemon=True)
+    th.start()
+    try:
+        yield
+    finally:
+        th.join()
+    if err:
+        raise err[0]
 
 
 def run_scenarios(names: Sequence[str], params: Params | None = None, *,
@@ -588,16 +614,10 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
         say(f"simulating {len(b.jobs)} runs x {b.n_max * ts:g} s in one batch (compiling the "
             "loop first, ~10-30 s, unless compile_scenarios did)")
         t0 = time.perf_counter()
-        # the metrics' kernel compiles in a thread while the loop compiles (XLA leaves the
-        # interpreter free): two compilations at once on two cores
+        # the metrics' kernel compiles in a thread while the loop compiles
         shapes = b.loop.output_shapes(params, b.bp, b.x0, b.exo, batched=True)
-        warm = threading.Thread(target=met.warm_per_sample_batch, args=(params, shapes, b.exo),
-                                name="tandemarm-metrics-compile", daemon=True)
-        warm.start()
-        try:
+        with _beside(met.warm_per_sample_batch, params, shapes, b.exo):
             res = b.loop.run(params, b.bp, b.x0, b.exo, batched=True, check=False)
-        finally:  # never leave XLA compiling in a thread of an exiting process (Ctrl-C)
-            warm.join()
         say(f"simulated in {time.perf_counter() - t0:.1f} s; post-processing: end effector, "
             "disturbances, metrics")
         ref_design = designs[b.jobs[0][2]]
