@@ -87,6 +87,7 @@ __all__ = [
     "build_scenario",
     "compile_scenarios",
     "ee_path",
+    "gripper_path",
     "random_joint_motion",
     "run_scenarios",
     "scenario_signals",
