@@ -2,8 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import subprocess
+import tempfile
 import time
+from collections.abc import Iterator
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def limit_threads(argv: list[str]) -> None:
@@ -17,6 +24,20 @@ def limit_threads(argv: list[str]) -> None:
     if n != "0":
         for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, n)
+
+
+@contextlib.contextmanager
+def worktree_src(rev: str) -> Iterator[Path]:
+    """The ``src`` folder of a temporary ``git worktree`` of revision ``rev`` (a baseline to
+    put on ``PYTHONPATH``), removed when the block ends."""
+    wt = Path(tempfile.mkdtemp(prefix="tandemarm-bench-"))
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(wt), rev],
+                   check=True, capture_output=True)
+    try:
+        yield wt / "src"
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)],
+                       check=False, capture_output=True)
 
 
 def best_time(fn, *args, repeat: int) -> float:

@@ -20,20 +20,18 @@ pairs), so both see the same machine. Prints a table (medians over the rounds) a
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
-from _common import limit_threads, write_results
+from _common import ROOT, limit_threads, worktree_src, write_results
 
 limit_threads(sys.argv)
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def child(wbc: bool) -> dict:
@@ -114,23 +112,15 @@ def main() -> None:
     if args.child:
         print(json.dumps(child(args.wbc)))
         return
-    srcs = {"now": ROOT / "src"}
-    wt = None
-    if args.vs:
-        wt = Path(tempfile.mkdtemp(prefix="tandemarm-bench-"))
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(wt),
-                        args.vs], check=True, capture_output=True)
-        srcs = {args.vs: wt / "src", "now": ROOT / "src"}
-    runs: dict[str, list[dict]] = {k: [] for k in srcs}
-    try:
+    with contextlib.ExitStack() as stack:
+        srcs = {"now": ROOT / "src"}
+        if args.vs:
+            srcs = {args.vs: stack.enter_context(worktree_src(args.vs)), "now": ROOT / "src"}
+        runs: dict[str, list[dict]] = {k: [] for k in srcs}
         for r in range(args.rounds):
             for name, src in srcs.items():
                 runs[name].append(_run_child(src, args.wbc))
                 print(f"round {r + 1}, {name}: {runs[name][-1]}", flush=True)
-    finally:
-        if wt is not None:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)],
-                           check=False, capture_output=True)
     names = list(srcs)
     print(f"\n{os.cpu_count()} cores; medians of {args.rounds} rounds")
     print(f"{'figure':40s} " + " ".join(f"{n[:10]:>10s}" for n in names))

@@ -37,11 +37,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import compile_stages, limit_threads, scenario2_loop, write_results
+from _common import ROOT, compile_stages, limit_threads, scenario2_loop, worktree_src, write_results
 
 limit_threads(sys.argv)
-
-ROOT = Path(__file__).resolve().parents[1]
 
 #: figure → (target or None, unit, which way is better); issue 16. The table says of the
 #: working tree's value whether it meets the target.
@@ -240,15 +238,9 @@ def main() -> None:
         return
     cols: dict[str, dict] = {}
     if args.vs:
-        wt = Path(tempfile.mkdtemp(prefix="tandemarm-bench-"))
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(wt),
-                        args.vs], check=True, capture_output=True)
-        try:
-            cols[args.vs] = _run_child(wt / "src", f"baseline {args.vs}", not args.no_cli,
+        with worktree_src(args.vs) as src:
+            cols[args.vs] = _run_child(src, f"baseline {args.vs}", not args.no_cli,
                                        args.threads)
-        finally:
-            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(wt)],
-                           check=False, capture_output=True)
     cols["now"] = _run_child(ROOT / "src", "working tree", not args.no_cli, args.threads)
     names = list(cols)
     print(f"\n{'figure':36s} {'target':>9s} " + " ".join(f"{n[:10]:>10s}" for n in names))

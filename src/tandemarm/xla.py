@@ -40,7 +40,8 @@ import numpy as np
 
 __all__ = ["PROGRAMS_SWITCH", "SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "NotKeyable",
            "cache_dir", "cached_program", "configure", "enable_compilation_cache",
-           "exported", "fingerprint", "in_effect", "program_dir", "program_key", "programs_enabled",
+           "exported", "fingerprint", "in_effect", "program", "program_dir", "program_key",
+           "programs_enabled",
            "small_loop_bytes", "source_digest"]
 
 #: XLA:CPU's name for the per-iteration byte bound below which a loop is one function.
@@ -341,6 +342,18 @@ def exported(name: str, fn: Callable, args: tuple, key: object = None
     except Exception:  # a program jax.export refuses (a host callback, ...), or an error of
         return None  # the program itself: the caller's plain jit raises it again
     return call, leaves
+
+
+def program(name: str, fn: Callable, args: tuple) -> Callable:
+    """``fn`` as a call for arguments shaped like ``args``, by way of the exported-program
+    cache (:func:`exported`: a later process loads it instead of tracing); ``jax.jit(fn)``
+    where the cache is off or ``fn`` cannot be keyed. Arrays are passed on as NumPy (a
+    weak-typed JAX array, an output fed back, would make the jitted call trace anew)."""
+    prog = exported(name, fn, args)
+    if prog is None:
+        return jax.jit(fn)
+    call = prog[0]
+    return lambda *a: call(*(np.asarray(v) for v in jax.tree.leaves(a)))
 
 
 #: Exported programs kept on disk: beyond this many, the least recently used go (each

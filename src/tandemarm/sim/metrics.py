@@ -42,7 +42,6 @@ from tandemarm.sim.envelope import LOST_CONTROL, trajectory_exit
 __all__ = [
     "LOST_ATTITUDE_DEG",
     "LOST_DISTANCE_M",
-    "compile_per_sample_batch",
     "derived",
     "describe_lost",
     "gripper_world_batch",
@@ -149,35 +148,14 @@ def per_sample_batch(params: Params, design, x, signals: dict[str, np.ndarray]):
             (np.asarray(F0), np.asarray(M0)))
 
 
-def compile_per_sample_batch(params: Params, shapes, exo: dict[str, np.ndarray]) -> None:
-    """Compile :func:`per_sample_batch`'s kernel ahead of the run, for a batched
-    :meth:`~tandemarm.sim.closed_loop.Loop.run` whose outputs have ``shapes`` (what
-    :meth:`~tandemarm.sim.closed_loop.Loop.compile` returns) and whose exogenous signals
-    are ``exo`` (only their shapes are used)."""
-    xs, sigs, _ = shapes
-    b, n = sigs["omega"].shape[:2]
-    f64 = np.dtype(float)
-
-    def flat(shape):
-        return jax.ShapeDtypeStruct((b * n, *shape[2:]), f64)
-
-    args = [flat(sigs[k].shape) for k in ("omega", "delta", "tau")]
-    args += [flat(np.shape(exo[k])) for k in ("wind", "payload")]
-    args = (params, flat(xs.shape), *args, jax.ShapeDtypeStruct((18,), f64),
-            jax.ShapeDtypeStruct((4,), f64))
-    prog = xla.exported("per_sample", _per_sample, args)
-    if prog is None:
-        _per_sample.lower(*args).compile()
-    else:
-        prog[0].lower(*prog[1]).compile()
-
-
 def warm_per_sample_batch(params: Params, shapes, exo: dict[str, np.ndarray]) -> None:
     """Compile :func:`per_sample_batch`'s kernel into this process's in-memory cache by
     calling it once on zeros shaped like a batched run's outputs ``shapes``
     (:meth:`~tandemarm.sim.closed_loop.Loop.output_shapes`) and signals ``exo``: run in a
-    thread beside the loop's own compilation (:func:`tandemarm.sim.scenarios.run_scenarios`),
-    so the two compile at once on two cores."""
+    thread beside the loop's own compilation (:func:`tandemarm.sim.scenarios.run_scenarios`
+    and ``compile_scenarios``), so the two compile at once on two cores; a later
+    :func:`per_sample_batch` of these shapes in this process compiles nothing. An error is
+    left to that call, which raises it again."""
     xs, sigs, _ = shapes
     b, n = sigs["omega"].shape[:2]
 

@@ -521,7 +521,7 @@ def compile_scenarios(names: Sequence[str], params: Params | None = None, *,
         say(f"compiling the loop for {len(b.jobs)} runs x {b.n_max * b.loop.ts:g} s ahead of "
             "the design")
         shapes = b.loop.output_shapes(params, b.bp, b.x0, b.exo, batched=True)
-        with _beside(met.compile_per_sample_batch, params, shapes, b.exo):
+        with _beside(met.warm_per_sample_batch, params, shapes, b.exo):
             b.loop.compile(params, b.bp, b.x0, b.exo, batched=True)
     return time.perf_counter() - t0
 

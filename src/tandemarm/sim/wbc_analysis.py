@@ -66,13 +66,9 @@ def _calm_plant(params, x, u):
 
 
 def _calm_plant_program(params, args: tuple) -> Callable:
-    """:func:`_calm_plant` with ``params`` fixed, compiled once per process and vehicle (the
-    exported-program cache, :func:`tandemarm.xla.exported`): ``f(x, u)``."""
-    fn = functools.partial(_calm_plant, params)
-    prog = xla.exported("calm-plant", fn, args)
-    if prog is None:
-        return jax.jit(fn)
-    return lambda x, u: prog[0](np.asarray(x), np.asarray(u))
+    """:func:`_calm_plant` with ``params`` fixed, compiled once per process and vehicle
+    (:func:`tandemarm.xla.program`): ``f(x, u)``."""
+    return xla.program("calm-plant", functools.partial(_calm_plant, params), args)
 
 
 def plant_model(params, design, model: str = "central") -> tuple[np.ndarray, np.ndarray]:
@@ -138,16 +134,11 @@ def _control_leaves(params, bp: dict, exo: dict, states: dict, x):
 
 def _control_program(params, bp: dict, args: tuple) -> Callable:
     """:func:`_control` with ``params`` and ``bp`` fixed, compiled once for both arm modes
-    (the mode is an exogenous signal, an argument) and kept in the exported-program cache
-    (:func:`tandemarm.xla.exported`: a later process skips tracing): ``call(exo, states, x)``
-    for arguments shaped like ``args``."""
+    (the mode is an exogenous signal, an argument) by way of the exported-program cache
+    (:func:`tandemarm.xla.program`): ``call(exo, states, x)`` for arguments shaped like
+    ``args``."""
     treedef = jax.tree.structure(args[1])
-    fn = functools.partial(_control_leaves, params, bp)
-    prog = xla.exported("wbc-control", fn, args)
-    if prog is None:
-        run = jax.jit(fn)
-    else:  # arrays as NumPy: a weak-typed leaf (an output fed back) would make jit trace anew
-        run = lambda *a: prog[0](*(np.asarray(v) for v in jax.tree.leaves(a)))  # noqa: E731
+    run = xla.program("wbc-control", functools.partial(_control_leaves, params, bp), args)
 
     def call(exo, states, x):
         leaves, u = run(exo, states, x)
