@@ -11,6 +11,7 @@ import pytest
 
 from tandemarm.control import arm as ca
 from tandemarm.model import multibody as mb
+from tandemarm.sim.integrate import rk4_step
 
 # ----------------------------------------------------------------------------------------
 # inverse kinematics
@@ -105,19 +106,12 @@ def _simulate(params, ctrl, payload, amp=AMP, t_end=4.0):
     def f(z, tau):
         return jnp.concatenate([z[3:], _fixed_base_accel(params, z[:3], z[3:], tau, payload)])
 
-    def rk4(z, tau):
-        k1 = f(z, tau)
-        k2 = f(z + 0.5 * DT * k1, tau)
-        k3 = f(z + 0.5 * DT * k2, tau)
-        k4 = f(z + DT * k3, tau)
-        return z + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-
     def outer(carry, k):
         z, cs = carry
         t = k * DT * N_SUB
         x = jnp.zeros(18).at[12:18].set(z)
         cs, tau = ctrl.step(params, cs, x, _reference(t, amp))
-        z = jax.lax.fori_loop(0, N_SUB, lambda _, zz: rk4(zz, tau), z)
+        z = jax.lax.fori_loop(0, N_SUB, lambda _, zz: rk4_step(f, zz, tau, DT), z)
         return (z, cs), (t, x[12:15], tau)
 
     z0 = _reference(0.0, amp)[:6]  # on the reference

@@ -73,18 +73,23 @@ def test_single_run_is_one_function_batch_is_not_and_they_agree(params):
     # the optional signals (zero when absent) are inputs of the compiled function too
     exo.update({k: np.zeros((n, *shape)) for k, shape in loop.optional.items() if k not in exo})
     bp = composite_block_params(design, adaptive=True)
-    exo_j = {k: jnp.asarray(v, dtype=float) for k, v in exo.items()}
-    x0 = jnp.asarray(design.x_trim)
-    single = loop._run.lower(params, bp, x0, exo_j, batched=False).compile().as_text()
-    assert "xla_cpu_small_call" in single
+
+    def compiled_text(bp_, x0_, exo_, batched):
+        # the program run() calls (the exported one, else the loop's jit), compiled here:
+        # run() below then finds it in the compilation cache instead of compiling it again
+        exo_j, x0_j, _ = loop._inputs(x0_, exo_, batched)
+        prog = loop._program((params, bp_, x0_j, exo_j), batched, False)
+        if prog is None:
+            return loop._run.lower(params, bp_, x0_j, exo_j, batched=batched).compile().as_text()
+        call, leaves = prog
+        return call.lower(*leaves).compile().as_text()
+
+    assert "xla_cpu_small_call" in compiled_text(bp, design.x_trim, exo, False)
     nb = 8
     bpb = jax.tree.map(lambda a: jnp.stack([jnp.asarray(a)] * nb), bp)
     exob = {k: np.stack([v] * nb) for k, v in exo.items()}
     x0b = np.stack([design.x_trim] * nb)
-    batch = loop._run.lower(params, bpb, jnp.asarray(x0b),
-                            {k: jnp.asarray(v) for k, v in exob.items()},
-                            batched=True).compile().as_text()
-    assert "xla_cpu_small_call" not in batch
+    assert "xla_cpu_small_call" not in compiled_text(bpb, x0b, exob, True)
     a = loop.run(params, bp, design.x_trim, exo)
     b = loop.run(params, bpb, x0b, exob, batched=True)
     moved = np.ptp(a.x[:, 12:15], axis=0).max()
