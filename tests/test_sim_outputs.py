@@ -290,7 +290,8 @@ def test_the_metrics_kernel_warmed_in_a_thread_compiles_nothing_more(params):
     from tandemarm.sim import metrics as met
     from tandemarm.trim import hover_trim
 
-    b, n = 2, 37  # a shape no other test uses: compiled here
+    jax.clear_caches()  # the kernel is compiled (or loaded) by the warm-up, not before it
+    b, n = 2, 37
     tr = hover_trim(params)
     shapes = (jax.ShapeDtypeStruct((b, n + 1, 18), float),
               {"omega": jax.ShapeDtypeStruct((b, n, 4), float),
@@ -324,6 +325,43 @@ def test_the_metrics_kernel_warmed_in_a_thread_compiles_nothing_more(params):
     assert not seen, seen
     assert ee.shape == (b, n, 3) and xdot.shape == (b, n, 18) and F.shape == M.shape == (b, n, 3)
     assert np.all(np.isfinite(xdot)) and np.abs(xdot).max() > 0
+
+
+def test_the_metrics_kernel_in_pieces_is_the_kernel_at_every_sample(params):
+    """``per_sample_batch`` cuts a batch's samples into pieces of ``KERNEL_SAMPLES`` (the
+    last one padded): at the samples on both sides of every cut, at the first and the last,
+    its outputs are those of the plant's derivatives and the gripper position evaluated at
+    that one sample (to rounding), in the batch's order."""
+    import jax
+
+    from tandemarm.sim import metrics as met
+    from tandemarm.trim import hover_trim
+
+    k = met.KERNEL_SAMPLES
+    b, n = 2, k + 5  # 2 k + 10 samples: three pieces, the last padded
+    tr = hover_trim(params)
+    rng = np.random.default_rng(1)
+    x = np.repeat(np.asarray(tr.x)[None, None], n + 1, 1).repeat(b, 0)
+    x[..., 0:3] += rng.standard_normal((b, n + 1, 3))
+    x[..., 3:6] += 0.1 * rng.standard_normal((b, n + 1, 3))
+    x[..., 6:18] += 0.2 * rng.standard_normal((b, n + 1, 12))
+    sig = {"omega": 500.0 + 50.0 * rng.standard_normal((b, n, 4)),
+           "delta": 0.1 * rng.standard_normal((b, n, 2)),
+           "tau": 0.1 * rng.standard_normal((b, n, 3)),
+           "wind": rng.standard_normal((b, n, 3)), "payload": 0.1 * rng.random((b, n))}
+
+    class _D:
+        x_trim, ub_trim = np.asarray(tr.x), np.asarray(tr.ub)
+
+    (ee, xdot, F, M), _ = met.per_sample_batch(params, _D, x, sig)
+    one = jax.jit(lambda *a: (met._ee_world(params, a[0]), *met._derivatives(params, *a)))
+    flat = [(i // n, i % n) for i in (0, k - 1, k, 2 * k - 1, 2 * k, b * n - 1)]
+    for r, j in flat:
+        want = one(x[r, j], *(sig[s][r, j] for s in ("omega", "delta", "tau", "wind",
+                                                     "payload")))
+        for got, w in zip((ee, xdot, F, M), want, strict=True):
+            np.testing.assert_allclose(got[r, j], np.asarray(w), rtol=1e-12, atol=1e-12,
+                                       err_msg=f"run {r}, sample {j}")
 
 
 def test_work_beside_a_block_is_joined_and_its_error_raised():

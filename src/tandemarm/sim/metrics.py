@@ -111,11 +111,37 @@ def gripper_world_batch(params: Params, x):
     return jax.vmap(lambda p, xs: jax.vmap(lambda s: _ee_world(p, s))(xs))(params, x)
 
 
-def _call_per_sample(*args):
-    """:func:`_per_sample` by way of the exported-program cache (:func:`tandemarm.xla.
+#: Samples per call of the per-sample kernel (:func:`_call_per_sample`). The kernel is the
+#: same computation at every sample, so the samples of any batch (runs × length) are cut
+#: into pieces of this many, the last one padded by repeating its last sample: one compiled
+#: program serves every batch shape and run length, where each shape compiled its own
+#: before (8-17 s each on the 2-core machine: two per scenario call, one for the batch and
+#: one for a single run's :func:`derived`). 2048 keeps the padding of a 60 s scenario-2
+#: batch (2 × 6000 samples) at 2.4 % and a call's dispatch small against its work.
+KERNEL_SAMPLES = 2048
+
+
+def _call_per_sample(params: Params, x, omega, delta, tau, wind, payload, x_trim, ub_trim):
+    """:func:`_per_sample` over any number of samples, in pieces of :data:`KERNEL_SAMPLES`
+    (one compiled shape), by way of the exported-program cache (:func:`tandemarm.xla.
     exported`: a later process skips its tracing, 1-2 s of a CLI start)."""
-    prog = xla.exported("per_sample", _per_sample, args)
-    return _per_sample(*args) if prog is None else prog[0](*prog[1])
+    per = [np.asarray(a, dtype=float) for a in (x, omega, delta, tau, wind, payload)]
+    n = per[0].shape[0]
+    k = KERNEL_SAMPLES
+    pieces, trim = [], None
+    for a in range(0, max(n, 1), k):
+        chunk = [v[a:a + k] for v in per]
+        short = k - chunk[0].shape[0]
+        if short:  # the last piece: its last sample repeated (an empty call: zeros)
+            chunk = [np.concatenate([c, np.repeat(c[-1:] if len(c) else np.zeros((1, *c.shape[1:])),
+                                                  short, axis=0)]) for c in chunk]
+        args = (params, *chunk, x_trim, ub_trim)
+        prog = xla.exported("per_sample", _per_sample, args)
+        out = _per_sample(*args) if prog is None else prog[0](*prog[1])
+        pieces.append([np.asarray(o) for o in out[:4]])
+        trim = trim or (out[4], out[5])
+    per_out = [np.concatenate(p, axis=0)[:n] for p in zip(*pieces, strict=True)]
+    return (*per_out, *trim)
 
 
 def _to_f(params: Params, F, M):
@@ -150,17 +176,16 @@ def per_sample_batch(params: Params, design, x, signals: dict[str, np.ndarray]):
 
 def warm_per_sample_batch(params: Params, shapes, exo: dict[str, np.ndarray]) -> None:
     """Compile :func:`per_sample_batch`'s kernel into this process's in-memory cache by
-    calling it once on zeros shaped like a batched run's outputs ``shapes``
+    calling it once on one piece of zeros shaped like a batched run's outputs ``shapes``
     (:meth:`~tandemarm.sim.closed_loop.Loop.output_shapes`) and signals ``exo``: run in a
     thread beside the loop's own compilation (:func:`tandemarm.sim.scenarios.run_scenarios`
     and ``compile_scenarios``), so the two compile at once on two cores; a later
-    :func:`per_sample_batch` of these shapes in this process compiles nothing. An error is
+    :func:`per_sample_batch` in this process (of any shape) compiles nothing. An error is
     left to that call, which raises it again."""
     xs, sigs, _ = shapes
-    b, n = sigs["omega"].shape[:2]
 
-    def z(shape):
-        return np.zeros((b * n, *shape[2:]))
+    def z(shape):  # one piece (the kernel's one shape, whatever the batch's)
+        return np.zeros((KERNEL_SAMPLES, *shape[2:]))
 
     try:
         _call_per_sample(params, z(xs.shape),
