@@ -115,10 +115,19 @@ def gripper_world_batch(params: Params, x):
 #: same computation at every sample, so the samples of any batch (runs × length) are cut
 #: into pieces of this many, the last one padded by repeating its last sample: one compiled
 #: program serves every batch shape and run length, where each shape compiled its own
-#: before (8-17 s each on the 2-core machine: two per scenario call, one for the batch and
-#: one for a single run's :func:`derived`). 2048 keeps the padding of a 60 s scenario-2
-#: batch (2 × 6000 samples) at 2.4 % and a call's dispatch small against its work.
+#: before (8-17 s each on the 2-core machine: each batch of :func:`~tandemarm.sim.scenarios.
+#: run_scenarios` -- a scenario call, a controller group -- and a run's :func:`derived`
+#: without ``pre``). 2048 keeps the padding of a 60 s scenario-2 batch (2 × 6000 samples) at
+#: 2.4 % and a call's dispatch small against its work.
 KERNEL_SAMPLES = 2048
+
+
+def _padded(a: np.ndarray, k: int) -> np.ndarray:
+    """``a`` (m ≤ k rows) extended to ``k`` rows by repeating its last row (zeros if empty)."""
+    if len(a) == k:
+        return a
+    last = a[-1:] if len(a) else np.zeros((1, *a.shape[1:]))
+    return np.concatenate([a, np.repeat(last, k - len(a), axis=0)])
 
 
 def _call_per_sample(params: Params, x, omega, delta, tau, wind, payload, x_trim, ub_trim):
@@ -130,12 +139,7 @@ def _call_per_sample(params: Params, x, omega, delta, tau, wind, payload, x_trim
     k = KERNEL_SAMPLES
     pieces, trim = [], None
     for a in range(0, max(n, 1), k):
-        chunk = [v[a:a + k] for v in per]
-        short = k - chunk[0].shape[0]
-        if short:  # the last piece: its last sample repeated (an empty call: zeros)
-            chunk = [np.concatenate([c, np.repeat(c[-1:] if len(c) else np.zeros((1, *c.shape[1:])),
-                                                  short, axis=0)]) for c in chunk]
-        args = (params, *chunk, x_trim, ub_trim)
+        args = (params, *(_padded(v[a:a + k], k) for v in per), x_trim, ub_trim)
         prog = xla.exported("per_sample", _per_sample, args)
         out = _per_sample(*args) if prog is None else prog[0](*prog[1])
         pieces.append([np.asarray(o) for o in out[:4]])
