@@ -18,6 +18,8 @@ import os
 import sys
 import time
 
+import pytest
+
 _acc: dict = {}
 
 
@@ -36,21 +38,14 @@ def pytest_configure(config) -> None:
     jax.monitoring.register_event_duration_secs_listener(_listener)
 
 
-def _hookwrapper(fn):
-    import pytest
-
-    return pytest.hookimpl(hookwrapper=True)(fn)
-
-
-if "pytest" in sys.modules:
-    @_hookwrapper
-    def pytest_runtest_protocol(item, nextitem):
-        _acc.clear()
-        t0 = time.perf_counter()
-        yield
-        rec = {"test": item.nodeid, "wall": round(time.perf_counter() - t0, 2), **_acc}
-        with open(os.environ.get("PROBE_OUT", "probe.jsonl"), "a") as f:
-            f.write(json.dumps(rec, default=str) + "\n")
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    _acc.clear()
+    t0 = time.perf_counter()
+    yield
+    rec = {"test": item.nodeid, "wall": round(time.perf_counter() - t0, 2), **_acc}
+    with open(os.environ.get("PROBE_OUT", "probe.jsonl"), "a") as f:
+        f.write(json.dumps(rec, default=str) + "\n")
 
 
 def summarize(path: str, top: int = 25) -> None:

@@ -280,7 +280,7 @@ def test_markdown_without_metrics_computes_them(results):
 
 def test_the_metrics_kernel_warmed_in_a_thread_compiles_nothing_more(params):
     """``metrics.warm_per_sample_batch`` (run in a thread beside the loop's compilation by
-    ``run_scenarios``) leaves the per-sample kernel compiled for the batch's shapes: the
+    ``run_scenarios``) leaves the per-sample kernel compiled (its one shape): a batch's
     call that follows compiles nothing and loads nothing from the persistent cache (no
     compilation event at all); its outputs have the batch's shapes and are finite."""
     import threading
@@ -293,13 +293,8 @@ def test_the_metrics_kernel_warmed_in_a_thread_compiles_nothing_more(params):
     jax.clear_caches()  # the kernel is compiled (or loaded) by the warm-up, not before it
     b, n = 2, 37
     tr = hover_trim(params)
-    shapes = (jax.ShapeDtypeStruct((b, n + 1, 18), float),
-              {"omega": jax.ShapeDtypeStruct((b, n, 4), float),
-               "delta": jax.ShapeDtypeStruct((b, n, 2), float),
-               "tau": jax.ShapeDtypeStruct((b, n, 3), float)},
-              jax.ShapeDtypeStruct((b, n), bool))
     exo = {"wind": np.zeros((b, n, 3)), "payload": np.zeros((b, n))}
-    t = threading.Thread(target=met.warm_per_sample_batch, args=(params, shapes, exo))
+    t = threading.Thread(target=met.warm_per_sample_batch, args=(params,))
     t.start()
     t.join()
     seen: list[float] = []

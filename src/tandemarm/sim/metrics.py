@@ -178,23 +178,17 @@ def per_sample_batch(params: Params, design, x, signals: dict[str, np.ndarray]):
             (np.asarray(F0), np.asarray(M0)))
 
 
-def warm_per_sample_batch(params: Params, shapes, exo: dict[str, np.ndarray]) -> None:
+def warm_per_sample_batch(params: Params) -> None:
     """Compile :func:`per_sample_batch`'s kernel into this process's in-memory cache by
-    calling it once on one piece of zeros shaped like a batched run's outputs ``shapes``
-    (:meth:`~tandemarm.sim.closed_loop.Loop.output_shapes`) and signals ``exo``: run in a
-    thread beside the loop's own compilation (:func:`tandemarm.sim.scenarios.run_scenarios`
-    and ``compile_scenarios``), so the two compile at once on two cores; a later
-    :func:`per_sample_batch` in this process (of any shape) compiles nothing. An error is
-    left to that call, which raises it again."""
-    xs, sigs, _ = shapes
-
-    def z(shape):  # one piece (the kernel's one shape, whatever the batch's)
-        return np.zeros((KERNEL_SAMPLES, *shape[2:]))
-
-    try:
-        _call_per_sample(params, z(xs.shape),
-                         *(z(sigs[k].shape) for k in ("omega", "delta", "tau")),
-                         *(z(np.shape(exo[k])) for k in ("wind", "payload")), np.zeros(18),
+    calling it once on one piece of zeros (the kernel has one shape whatever the batch's,
+    :data:`KERNEL_SAMPLES`): run in a thread beside the loop's own compilation
+    (:func:`tandemarm.sim.scenarios.run_scenarios` and ``compile_scenarios``), so the two
+    compile at once on two cores; a later :func:`per_sample_batch` in this process compiles
+    nothing. An error is left to that call, which raises it again."""
+    k = KERNEL_SAMPLES
+    try:  # x, omega, delta, tau, wind, payload; x_trim, ub_trim
+        _call_per_sample(params, np.zeros((k, 18)), np.zeros((k, 4)), np.zeros((k, 2)),
+                         np.zeros((k, 3)), np.zeros((k, 3)), np.zeros(k), np.zeros(18),
                          np.zeros(4))
     except Exception:  # a warm-up: the real call after the run raises it again
         pass

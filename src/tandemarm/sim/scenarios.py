@@ -520,8 +520,7 @@ def compile_scenarios(names: Sequence[str], params: Params | None = None, *,
     for b in batches:
         say(f"compiling the loop for {len(b.jobs)} runs x {b.n_max * b.loop.ts:g} s ahead of "
             "the design")
-        shapes = b.loop.output_shapes(params, b.bp, b.x0, b.exo, batched=True)
-        with _beside(met.warm_per_sample_batch, params, shapes, b.exo):
+        with _beside(met.warm_per_sample_batch, params):
             b.loop.compile(params, b.bp, b.x0, b.exo, batched=True)
     return time.perf_counter() - t0
 
@@ -616,8 +615,7 @@ def run_scenarios(names: Sequence[str], params: Params | None = None, *,
             "loop first, ~10-30 s, unless compile_scenarios did)")
         t0 = time.perf_counter()
         # the metrics' kernel compiles in a thread while the loop compiles
-        shapes = b.loop.output_shapes(params, b.bp, b.x0, b.exo, batched=True)
-        with _beside(met.warm_per_sample_batch, params, shapes, b.exo):
+        with _beside(met.warm_per_sample_batch, params):
             res = b.loop.run(params, b.bp, b.x0, b.exo, batched=True, check=False)
         say(f"simulated in {time.perf_counter() - t0:.1f} s; post-processing: end effector, "
             "disturbances, metrics")
