@@ -116,3 +116,73 @@ def scenario2_loop(name: str, batch: int, vehicles: bool = False):
     params = stack_params([p] * batch) if vehicles else p
     bp = jax.tree.map(lambda a: np.repeat(np.asarray(a)[None], batch, 0), bp1)
     return loop, (params, bp, x0, exo_j), {"batched": True, "batch_params": vehicles}, n
+
+
+def plant_rk4(multibody_only: bool = False, n_single: int = 2000, batch: int = 256,
+              n_batch: int = 200, repeat: int = 3) -> dict[str, float]:
+    """Our RK4 step of 10 ms, µs per step: one trajectory of ``n_single`` steps by
+    :func:`tandemarm.sim.integrate.simulate` (the path users call), and ``batch`` vmapped
+    trajectories of ``n_batch`` steps of ``integrate`` (the batched path), best of
+    ``repeat`` after compilation, from the hover trim.
+
+    ``multibody_only``: the plant without aerodynamics (what MuJoCo's twin computes,
+    ``benchmarks/_mujoco.py``): ẋ from :func:`tandemarm.model.multibody.forward_dynamics`
+    with a held generalised force (the weight of vehicle and arm at the trim, as gravity
+    forces h), the plant's Euler-angle kinematics, both runs through ``integrate``, the
+    single one with the solver ``simulate`` picks; otherwise the full plant (BEMT fans,
+    vanes, fuselage drag) with joint torques. Keys ``…_single_us`` and
+    ``…_batch{batch}_us_per_traj``, prefixed ``multibody_rk4`` or ``plant_rk4``."""
+    import jax
+    import jax.numpy as jnp
+
+    from tandemarm import xla
+    from tandemarm.model import multibody as mb
+    from tandemarm.model.plant import Env, plant
+    from tandemarm.model.rotations import euler_rate_matrix, euler_to_rotation
+    from tandemarm.params import load_params
+    from tandemarm.sim.integrate import integrate, simulate
+    from tandemarm.trim import hover_trim
+
+    p = load_params()
+    tr = hover_trim(p)
+    env = Env.calm(0.0)
+    x0 = jnp.asarray(tr.x)
+    # the solver simulate picks (a baseline revision may not have the fenced one)
+    one = ("gauss-jordan-fenced" if xla.in_effect() and "gauss-jordan-fenced" in mb.SOLVERS
+           else "gauss-jordan")
+    if multibody_only:
+        nu0 = jnp.concatenate([x0[6:12], x0[15:18]])
+        R0 = euler_to_rotation(x0[3], x0[4], x0[5])
+        u = mb.bias_forces(p, x0[12:15], nu0, R0.T @ jnp.array([0.0, 0.0, p.env.g]))
+
+        def rhs(x, Q, solver):
+            R = euler_to_rotation(x[3], x[4], x[5])
+            nu = jnp.concatenate([x[6:12], x[15:18]])
+            nud = mb.forward_dynamics(p, x[12:15], nu, Q, R.T @ jnp.array([0.0, 0.0, p.env.g]),
+                                      solver=solver)
+            return jnp.concatenate([R @ x[6:9], euler_rate_matrix(x[3], x[4]) @ x[9:12],
+                                    nud[0:6], x[15:18], nud[6:9]])
+        name = "multibody_rk4"
+        single = jax.jit(lambda x, us: integrate(lambda z, v: rhs(z, v, one), x, us, 0.01)[0])
+    else:
+        u = jnp.asarray(tr.u)
+
+        def rhs(x, uu, solver):
+            return plant(p, x, uu, env, "torque")  # the default solver: the batched path
+        name = "plant_rk4"
+
+        def single(x, us):
+            return simulate(p, x, us, env, 0.01, check=False)
+
+    def run(x, us):
+        return integrate(lambda z, v: rhs(z, v, "gauss-jordan"), x, us, 0.01)[0]
+
+    us1 = jnp.tile(u, (n_single, 1))
+    jax.block_until_ready(single(x0, us1))
+    t1 = best_time(single, x0, us1, repeat=repeat)
+    batched = jax.jit(jax.vmap(run))
+    xb, usb = jnp.tile(x0, (batch, 1)), jnp.tile(u, (batch, n_batch, 1))
+    jax.block_until_ready(batched(xb, usb))
+    tb = best_time(batched, xb, usb, repeat=repeat)
+    return {f"{name}_single_us": t1 / n_single * 1e6,
+            f"{name}_batch{batch}_us_per_traj": tb / (n_batch * batch) * 1e6}

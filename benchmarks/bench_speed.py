@@ -14,8 +14,11 @@ columns come from one run, as the machine's speed moves 2× within a session. Ea
   factor), µs per run-sample of BC batches of 16 and 64; where a single run's sample goes:
   the same run with a trivial plant, and one evaluation of the loop's plant right-hand side
   in a scan (with and without the gripper force's entry);
-* **plant**: one RK4 step with aerodynamics (the path ``simulate`` uses, 10 ms), single and
-  vmapped over 256 trajectories, µs per trajectory-step;
+* **plant**: one RK4 step with aerodynamics (10 ms), single through ``simulate`` and
+  vmapped over 256 trajectories, µs per trajectory-step; beside it MuJoCo's RK4 on the same
+  multibody without aerodynamics (``_mujoco.py``, if ``mujoco`` is installed: the ``bench``
+  extras), checked to be the same multibody first, and our multibody alone; the ratios
+  ours / MuJoCo are issue 16's target (below 1);
 * **CLI** (unless ``--no-cli``): ``tandemarm scenario 1 --controller bc`` wall seconds with
   an empty compilation cache and no exported programs (the design cached: it is loaded from
   the user's design cache or made once first), then the same command again (both warm).
@@ -37,7 +40,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import ROOT, compile_stages, limit_threads, scenario2_loop, worktree_src, write_results
+from _common import (
+    ROOT,
+    compile_stages,
+    limit_threads,
+    plant_rk4,
+    scenario2_loop,
+    worktree_src,
+    write_results,
+)
 
 limit_threads(sys.argv)
 
@@ -58,6 +69,12 @@ TARGETS = {
     "loop_rhs_no_gripper_force_us_per_eval": (None, "µs", "lower"),
     "plant_rk4_single_us": (None, "µs", "lower"),
     "plant_rk4_batch256_us_per_traj": (None, "µs", "lower"),
+    "multibody_rk4_single_us": (None, "µs", "lower"),
+    "multibody_rk4_batch256_us_per_traj": (None, "µs", "lower"),
+    "mujoco_rk4_single_us": (None, "µs", "lower"),
+    "mujoco_rk4_batch256_us_per_traj": (None, "µs", "lower"),
+    "plant_rk4_single_per_mujoco": (1.0, "×", "lower"),
+    "plant_rk4_batch256_per_mujoco": (1.0, "×", "lower"),
     "cli_scenario1_cold_cache_s": (20.0, "s", "lower"),
     "cli_scenario1_warm_cache_s": (5.0, "s", "lower"),
 }
@@ -75,40 +92,31 @@ def _best(fn, repeat: int = 3) -> float:
     return best
 
 
-def _plant_rk4() -> dict[str, float]:
-    import jax
-    import jax.numpy as jnp
-
-    from tandemarm.model.plant import Env, plant
+def _mujoco_rows() -> dict[str, float]:
+    """MuJoCo's RK4 on the same multibody without aerodynamics (``_mujoco.py``: its twin,
+    checked equal to ours first), single and a rollout of 256 on all cores, our multibody
+    alone the same way, and the ratios issue 16 sets (our plant with aerodynamics against
+    MuJoCo's multibody: target below 1). Nothing if ``mujoco`` is not installed (the
+    ``bench`` extras)."""
+    try:
+        import _mujoco
+        import mujoco  # noqa: F401
+    except ImportError:
+        print("    mujoco not installed (pip install -e '.[bench]'): its rows are left out")
+        return {}
     from tandemarm.params import load_params
-    from tandemarm.sim.integrate import integrate
-    from tandemarm.trim import hover_trim
 
     p = load_params()
-    tr = hover_trim(p)
-    env = Env.calm(0.0)
-    x0, u = jnp.asarray(tr.x), jnp.asarray(tr.u)
-
-    def run(x, us):
-        return integrate(lambda z, uu: plant(p, z, uu, env, "torque"), x, us, 0.01)[0]
-
-    n1, nb, b = 2000, 200, 256
-    single = jax.jit(run)
-    us1 = jnp.tile(u, (n1, 1))
-    jax.block_until_ready(single(x0, us1))
-    t1 = _best(lambda: single(x0, us1))
-    batch = jax.jit(jax.vmap(run))
-    xb, usb = jnp.tile(x0, (b, 1)), jnp.tile(u, (b, nb, 1))
-    jax.block_until_ready(batch(xb, usb))
-    tb = _best(lambda: batch(xb, usb))
-    return {"plant_rk4_single_us": t1 / n1 * 1e6,
-            "plant_rk4_batch256_us_per_traj": tb / (nb * b) * 1e6}
+    out = {"mujoco_twin_rel_error": _mujoco.check_twin(p)}
+    out.update(_mujoco.time_rk4(p, threads=os.cpu_count() or 1))
+    out.update(plant_rk4(multibody_only=True))
+    return out
 
 
 def _where_the_sample_goes(loop, args, kw, n: int) -> dict[str, float]:
     """The single BC run with the plant replaced by a trivial right-hand side (what the
     controller, sensors and the recorded row cost), and one evaluation of the loop's own
-    plant right-hand side (block solve, at the hover trim) in a scan of 4,000, with and
+    plant right-hand side (the single run's solver, at the hover trim) in a scan of 4,000, with and
     without the gripper force's entry (zero)."""
     import jax
     import jax.numpy as jnp
@@ -130,7 +138,10 @@ def _where_the_sample_goes(loop, args, kw, n: int) -> dict[str, float]:
     p = args[0]
     tr = hover_trim(p)
     om, de = mixer(p, jnp.asarray(tr.ub))
-    f = loop._plant_rhs(p, {}, "blocks")
+    from tandemarm.model.multibody import SOLVERS  # the one-function solver the loop uses
+
+    f = loop._plant_rhs(p, {}, "gauss-jordan-fenced" if "gauss-jordan-fenced" in SOLVERS
+                        else "blocks")
     base = (om, de, jnp.asarray(tr.joint_torque), jnp.zeros(3), link_inertias(p.arm, 0.0))
     m = 4000
     for key, held in (("loop_rhs_us_per_eval", (*base, jnp.zeros(3))),
@@ -196,7 +207,13 @@ def child(out: Path, cli: bool) -> None:
     jax.block_until_ready(loop._run(*args, **kw))
     t = _best(lambda: loop._run(*args, **kw))
     res["run_bc_batch64_us_per_run_sample"] = t / (n * 64) * 1e6
-    res.update(_plant_rk4())
+    res.update(plant_rk4())
+    res.update(_mujoco_rows())
+    if "mujoco_rk4_single_us" in res:
+        res["plant_rk4_single_per_mujoco"] = (res["plant_rk4_single_us"]
+                                              / res["mujoco_rk4_single_us"])
+        res["plant_rk4_batch256_per_mujoco"] = (res["plant_rk4_batch256_us_per_traj"]
+                                                / res["mujoco_rk4_batch256_us_per_traj"])
     print("    runs and plant step done", flush=True)
     if cli:
         with tempfile.TemporaryDirectory() as tmp:

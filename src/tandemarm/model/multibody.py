@@ -495,7 +495,7 @@ def _fence(a: Array) -> Array:
 
 
 #: Solvers of M ν̇ = Q − h in :func:`forward_dynamics`.
-SOLVERS = ("gauss-jordan", "blocks")
+SOLVERS = ("gauss-jordan", "gauss-jordan-fenced", "blocks")
 
 
 def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
@@ -509,14 +509,22 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
     * ``"gauss-jordan"``: :func:`solve_spd` on the materialised 9×9 [M | Q − h]. Fewer,
       wider XLA kernels: the faster form when XLA:CPU runs the program kernel by kernel
       (under ``vmap``, batched simulation, a lone ``jit`` call).
+    * ``"gauss-jordan-fenced"``: the same with Q materialised first (:func:`_fence`, the
+      same values): the fastest form inside a loop that XLA:CPU compiles as one function (a
+      single run, :mod:`tandemarm.xla`). There XLA otherwise copies the expression behind Q
+      (the whole aerodynamic wrench of the plant: the ducted fans' Newton solves, the vanes)
+      into the elimination's fused loop, which evaluates it once per matrix entry; fenced,
+      the plant's RK4 step and a single closed-loop run are faster than with either other
+      form (docs/simulation.md, "Speed", measured by ``benchmarks/bench_speed.py`` and
+      ``bench_profile_plant.py``). Run kernel by kernel (a batch) the fence costs a little,
+      so batches keep ``"gauss-jordan"``.
     * ``"blocks"``: by blocks, M = [[A, B], [Bᵀ, D]] with A the 6×6 base block: X = A⁻¹ B
       and x_r = A⁻¹ r_b in closed form (:func:`_base_solve`), the joint Schur complement
       S = D − Bᵀ X (3×3, the arm's inertia as seen with the base free; positive definite
       with M, so no pivoting), q̈ = S⁻¹ (r_q − Bᵀ x_r), a = x_r − X q̈. Less arithmetic
-      (no 9×9 elimination): the faster form inside a loop that XLA:CPU compiles as one
-      function (a single closed-loop run, :mod:`tandemarm.xla`), 2.2 against 4.0 µs per
-      evaluation there, but 12.8 against 7.5 µs run kernel by kernel (a scan of 2000
-      evaluations; ``benchmarks/bench_profile_plant.py`` has both rows).
+      (no 9×9 elimination): 2.2 against 4.0 µs per evaluation of the dynamics alone in one
+      function, but 12.8 against 7.5 µs run kernel by kernel (a scan of 2000 evaluations;
+      ``benchmarks/bench_profile_plant.py`` has the rows).
 
     ``joint_inertia_add`` (3,) [kg m²], optional, is added to the joint diagonal of M: the
     implicit (backward-Euler) treatment of a joint damping b over a step h is
@@ -524,7 +532,9 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
     """
     if solver not in SOLVERS:
         raise ValueError(f"solver = {solver!r}: allowed {SOLVERS}")
-    if solver == "gauss-jordan":
+    if solver.startswith("gauss-jordan"):
+        if solver == "gauss-jordan-fenced":
+            Q = _fence(Q)
         M, h = mass_and_bias(params, q, nu, g_b, payload)
         if joint_inertia_add is not None:
             M = M + jnp.diag(jnp.concatenate([jnp.zeros(6), jnp.asarray(joint_inertia_add)]))

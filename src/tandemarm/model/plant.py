@@ -157,9 +157,10 @@ def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) 
                 jnp.sum(torque * omega), resid, vrs)
 
 
-def _dynamics(params: Params, x: Array, u: Array, env: Env, joint_mode: str):
+def _dynamics(params: Params, x: Array, u: Array, env: Env, joint_mode: str,
+              solver: str = "gauss-jordan"):
     omega, delta = mixer(params, u[0:4])
-    return _dynamics_actuated(params, x, omega, delta, u[4:7], env, joint_mode)
+    return _dynamics_actuated(params, x, omega, delta, u[4:7], env, joint_mode, solver=solver)
 
 
 def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj: Array,
@@ -197,12 +198,17 @@ def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj:
     return xdot, aero, tau
 
 
-def plant(params: Params, x: Array, u: Array, env: Env, joint_mode: str = "torque") -> Array:
+def plant(params: Params, x: Array, u: Array, env: Env, joint_mode: str = "torque",
+          solver: str = "gauss-jordan") -> Array:
     """ẋ = f(params, x, u, env) of the vehicle + arm (18 states, 7 inputs; module docstring).
 
-    Pure and traceable: use it under ``jit``, ``vmap``, ``jacfwd``. ``joint_mode`` is static.
+    Pure and traceable: use it under ``jit``, ``vmap``, ``jacfwd``. ``joint_mode`` is static,
+    and so is ``solver`` (torque mode): the linear solver of
+    :func:`tandemarm.model.multibody.forward_dynamics`, all exact; the default is the
+    fastest kernel by kernel (``vmap``, ``jacfwd``), ``"gauss-jordan-fenced"`` inside a
+    loop that XLA:CPU compiles as one function (:func:`tandemarm.sim.integrate.simulate`).
     """
-    return _dynamics(params, x, u, env, joint_mode)[0]
+    return _dynamics(params, x, u, env, joint_mode, solver)[0]
 
 
 def plant_actuated(params: Params, x: Array, omega: Array, delta: Array, uj: Array, env: Env,

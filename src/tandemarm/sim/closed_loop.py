@@ -349,7 +349,7 @@ class Loop:
                 params, bparams, x0, exo)
         one_function = self.n_sub == 1 and xla.in_effect()
         return self._run_one(params, bparams, x0, exo,
-                             solver="blocks" if one_function else "gauss-jordan")
+                             solver="gauss-jordan-fenced" if one_function else "gauss-jordan")
 
     def _inputs(self, x0, exo: Mapping[str, Any], batched: bool):
         absent = [k for k in self.optional if k not in exo]

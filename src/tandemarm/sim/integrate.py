@@ -16,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from tandemarm import xla
 from tandemarm.model.plant import STATE_NAMES, plant
 from tandemarm.sim.envelope import first_nonfinite
 
@@ -111,9 +112,10 @@ def check_finite(traj: Array, oks: Array, dt: float, names: tuple[str, ...] | No
         raise SimulationDiverged(k * dt, np.asarray(traj[k]), names)
 
 
-@partial(jax.jit, static_argnames=("dt", "joint_mode"))
-def _plant_run(params: Any, x0: Array, us: Array, env: Any, dt: float, joint_mode: str):
-    return integrate(lambda x, u: plant(params, x, u, env, joint_mode), x0, us, dt)
+@partial(jax.jit, static_argnames=("dt", "joint_mode", "solver"))
+def _plant_run(params: Any, x0: Array, us: Array, env: Any, dt: float, joint_mode: str,
+               solver: str):
+    return integrate(lambda x, u: plant(params, x, u, env, joint_mode, solver), x0, us, dt)
 
 
 def simulate(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
@@ -150,7 +152,10 @@ def simulate(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
     # the last good state, SimulationDiverged)
     x0 = jnp.asarray(x0n)
     us = jnp.asarray(usn)
-    traj, oks = _plant_run(params, x0, us, env, dt_f, joint_mode)
+    # one trajectory's scan is one function where tandemarm's XLA option is in effect: there
+    # the fenced Gauss–Jordan solve is the fastest (multibody.forward_dynamics)
+    solver = "gauss-jordan-fenced" if xla.in_effect() else "gauss-jordan"
+    traj, oks = _plant_run(params, x0, us, env, dt_f, joint_mode, solver)
     if check:
         check_finite(traj, oks, dt_f, STATE_NAMES)
     return traj
