@@ -71,6 +71,11 @@ def main() -> None:
         return pad(mb.forward_dynamics(p, q, nu, jnp.concatenate([x[:6], u[4:7]]), g,
                                        solver="blocks"))
 
+    def fdf(x, u):
+        q, nu, g = split(x)
+        return pad(mb.forward_dynamics(p, q, nu, jnp.concatenate([x[:6], u[4:7]]), g,
+                                       solver="gauss-jordan-fenced"))
+
     def fdp(x, u):
         q, nu, g = split(x)
         return pad(mb.forward_dynamics_prescribed(p, q, nu, u[4:7], x[:6], g)[0])
@@ -81,11 +86,14 @@ def main() -> None:
 
     parts = {
         "plant (torque)": lambda x, u: plant(p, x, u, env, "torque"),
+        "plant (torque, fenced)": lambda x, u: plant(p, x, u, env, "torque",
+                                                     "gauss-jordan-fenced"),
         "plant (prescribed)": lambda x, u: plant(p, x, u, env, "prescribed"),
         "M, h (composite bodies)": mh(mb.mass_and_bias),
         "M, h (RNEA, 10 directions)": mh(mb._mass_and_bias_rnea),
         "forward dynamics (torque)": fd,
         "forward dynamics (torque, blocks)": fdb,
+        "forward dynamics (torque, fenced)": fdf,
         "forward dynamics (prescribed)": fdp,
         "aero wrench (ducts, vanes)": lambda x, u: pad(
             aero_wrench(p, x, *mixer(p, u[:4]), env).wrench),

@@ -129,3 +129,23 @@ def test_forward_dynamics_added_joint_inertia_and_precomputed_links(solver):
                                       mb.forward_dynamics(P, q, nu, Q, g, pay, solver=solver))
     with pytest.raises(ValueError, match="solver"):
         mb.forward_dynamics(P, q, nu, Q, g, solver="lu")
+
+
+def test_fenced_stages_give_the_same_mass_matrix_and_bias():
+    """The materialised stages of the one-function solver (``mass_and_bias(fence=True)``,
+    what ``"gauss-jordan-fenced"`` uses) are the same M and h as the barriers' form, to
+    rounding, under ``jit`` as in a loop and against Pinocchio-checked RNEA columns."""
+    rng = np.random.default_rng(11)
+    f0 = jax.jit(lambda q, nu, g: mb.mass_and_bias(P, q, nu, g, 0.1))
+    f1 = jax.jit(lambda q, nu, g: mb.mass_and_bias(P, q, nu, g, 0.1, fence=True))
+    for _ in range(5):
+        q = jnp.asarray(rng.uniform(-1.5, 1.5, 3))
+        nu = jnp.asarray(rng.standard_normal(9))
+        g = jnp.asarray(rng.standard_normal(3) * 3.0)
+        M0, h0 = f0(q, nu, g)
+        M1, h1 = f1(q, nu, g)
+        Mr, hr = mb._mass_and_bias_rnea(P, q, nu, g, 0.1)
+        np.testing.assert_allclose(M1, M0, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(h1, h0, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(M1, Mr, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(h1, hr, rtol=1e-12, atol=1e-12)

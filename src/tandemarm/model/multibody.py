@@ -195,29 +195,55 @@ def _t33(X):
     return tuple(tuple(X[i, j] for j in range(3)) for i in range(3))
 
 
-def _kinematics_t(arm: ArmParams, q):
-    """Tuple form of :func:`arm_kinematics`: rotations (rows) and origins of Σ0..Σ3 in Σb."""
+def _fence_tree(tree):
+    """Materialise a tree of scalars (:func:`_fence` of the leaves stacked into one array),
+    for loops that XLA:CPU compiles as one function: there the fusion copies the scalar
+    expressions behind a stage's outputs into every consumer (the optimisation barriers are
+    removed before fusion), e.g. cos q_i into each of the ≈ 280 places that read a link
+    rotation. The same values; the stages of :func:`_stage` with ``fence``."""
+    leaves, tdef = jax.tree.flatten(tree)
+    arrs = [jnp.asarray(v, dtype=float) for v in leaves]
+    shape = jnp.broadcast_shapes(*[a.shape for a in arrs])
+    st = _fence(jnp.stack([jnp.broadcast_to(a, shape) for a in arrs]))
+    return jax.tree.unflatten(tdef, [st[i] for i in range(len(arrs))])
+
+
+def _stage(fence: bool):
+    """What marks a stage of the tuple-form dynamics: an optimisation barrier (kernel by
+    kernel, the default) or, with ``fence``, :func:`_fence_tree`."""
+    return _fence_tree if fence else _barrier
+
+
+def _kinematics_t(arm: ArmParams, q, fence: bool = False):
+    """Tuple form of :func:`arm_kinematics`: rotations (rows) and origins of Σ0..Σ3 in Σb.
+    ``fence``: the stages materialised (:func:`_stage`), cos q and sin q first."""
+    stage = _stage(fence)
     cy, sy = jnp.cos(arm.base_yaw), jnp.sin(arm.base_yaw)
     zero = 0.0 * cy
     R = [((cy, -sy, zero), (sy, cy, zero), (zero, zero, zero + 1.0))]
     o = [_t3(jnp.asarray(arm.base_offset, dtype=float))]
+    trig = [(jnp.cos(q[i]), jnp.sin(q[i])) for i in range(3)]
+    if fence:
+        trig = _fence_tree(trig)
     for i in range(3):
-        ct, st = jnp.cos(q[i]), jnp.sin(q[i])
+        ct, st = trig[i]
         ca, sa = jnp.cos(arm.alpha[i]), jnp.sin(arm.alpha[i])
         Rl = ((ct, -st * ca, st * sa), (st, ct * ca, -ct * sa), (0.0 * ct, sa + 0.0 * ct,
                                                                  ca + 0.0 * ct))
         on = _add(o[-1], _mvt(R[-1], (arm.a[i] * ct, arm.a[i] * st, arm.d[i] + 0.0 * ct)))
-        on, Rn = _barrier((on, _mmt(R[-1], Rl)))
+        on, Rn = stage((on, _mmt(R[-1], Rl)))
         o.append(on)
         R.append(Rn)
     return R, o
 
 
-def _rnea_t(params: Params, q, v, w, qd, vd, wd, qdd, g_b, payload, kin=None):
+def _rnea_t(params: Params, q, v, w, qd, vd, wd, qdd, g_b, payload, kin=None,
+            fence: bool = False):
     """RNEA, eqs (1)–(3), on tuples; the accelerations may carry a trailing axis of
     directions (one RNEA pass gives h and columns of M). ``kin``: the link frames of
-    :func:`_kinematics_t` if already computed."""
-    R, o = _kinematics_t(params.arm, q) if kin is None else kin
+    :func:`_kinematics_t` if already computed; ``fence``: see :func:`_stage`."""
+    stage = _stage(fence)
+    R, o = _kinematics_t(params.arm, q, fence) if kin is None else kin
     li = link_inertias(params.arm, payload)
     # outward pass, eq. (1): base, then links (vectors in Σb, inertial derivatives)
     a0 = _sub(_add(vd, _cross(w, v)), g_b)  # CG acceleration, gravity as a uniform −g
@@ -238,7 +264,7 @@ def _rnea_t(params: Params, q, v, w, qd, vd, wd, qdd, g_b, payload, kin=None):
         Iwd = _mvt(Ri, _mvt(Ic, _mtvt(Ri, wdi)))
         Fi = _scl(li.m[i], aci)  # eq. (2), F_i
         Ni = _add(Iwd, _cross(wi, Iw))  # eq. (2), M_i about the COM
-        Fi, Ni, wi, wdi, ai = _barrier((Fi, Ni, wi, wdi, ai))
+        Fi, Ni, wi, wdi, ai = stage((Fi, Ni, wi, wdi, ai))
         F.append(Fi)
         N.append(Ni)
         rc.append(_add(ri, rho))  # joint point to COM
@@ -251,7 +277,7 @@ def _rnea_t(params: Params, q, v, w, qd, vd, wd, qdd, g_b, payload, kin=None):
     for i in (2, 1, 0):
         f_i = _add(F[i], f_next)
         n_i = _add(_add(N[i], _cross(rc[i], F[i])), _add(n_next, _cross(r[i], f_next)))
-        f_i, n_i = _barrier((f_i, n_i))
+        f_i, n_i = stage((f_i, n_i))
         tau[i] = _dot(n_i, (R[i][0][2], R[i][1][2], R[i][2][2]))
         f_next, n_next = f_i, n_i
     # vehicle, eqs (2)–(3): own inertia plus the arm's reaction at the arm base
@@ -317,14 +343,16 @@ class _MassBlocks(NamedTuple):
     D: tuple
 
 
-def _crba_t(params: Params, R, o, li: LinkInertia) -> _MassBlocks:
+def _crba_t(params: Params, R, o, li: LinkInertia, fence: bool = False) -> _MassBlocks:
     """Mass matrix by composite bodies, M = Σ_k J_kᵀ diag(m_k E, I_k) J_k (eqs 1–3).
 
     Eqs (1)–(3) are linear in ν̇; their ν̇-coefficient is the kinetic-energy metric of the
     bodies' Jacobians. For link i (COM p_i, inertia I_i in Σb) the joint columns are
     J_v,ij = z_{j−1} × (p_i − o_{j−1}), J_ω,ij = z_{j−1} (j ≤ i), and the base columns
-    J_v = [E, −[p_i]×], J_ω = [0, E]; the vehicle adds m_b E and I_b.
+    J_v = [E, −[p_i]×], J_ω = [0, E]; the vehicle adds m_b E and I_b. ``fence``: see
+    :func:`_stage`.
     """
+    stage = _stage(fence)
     veh = params.vehicle
     Ib = _t33(jnp.asarray(veh.inertia, dtype=float))
     z = [(R[i][0][2], R[i][1][2], R[i][2][2]) for i in range(3)]
@@ -334,9 +362,9 @@ def _crba_t(params: Params, R, o, li: LinkInertia) -> _MassBlocks:
         p.append(_add(o[i + 1], _mvt(Ri, _t3(li.c[i]))))
         RI = _mmt(Ri, _t33(li.I[i]))  # R I Rᵀ by rows
         Iw.append(tuple(tuple(_dot(RI[a], Ri[b]) for b in range(3)) for a in range(3)))
-    p, Iw = _barrier((tuple(p), tuple(Iw)))
+    p, Iw = stage((tuple(p), tuple(Iw)))
     # joint columns of each link's Jacobian: Jv[i][j], j ≤ i
-    Jv = _barrier(tuple(tuple(_cross(z[j], _sub(p[i], o[j])) for j in range(i + 1))
+    Jv = stage(tuple(tuple(_cross(z[j], _sub(p[i], o[j])) for j in range(i + 1))
                         for i in range(3)))
     m = [li.m[i] for i in range(3)]
     mt = veh.mass + m[0] + m[1] + m[2]
@@ -366,7 +394,7 @@ def _crba_t(params: Params, R, o, li: LinkInertia) -> _MassBlocks:
             acc = sum(m[i] * _dot(Jv[i][j], Jv[i][k]) + _quad(z[j], Iw[i], z[k])
                       for i in range(k, 3))
             D[j][k] = D[k][j] = acc
-    return _barrier(_MassBlocks(mt, c, tuple(tuple(r) for r in J), tuple(Bv), tuple(Bw),
+    return stage(_MassBlocks(mt, c, tuple(tuple(r) for r in J), tuple(Bv), tuple(Bw),
                                 tuple(tuple(r) for r in D)))
 
 
@@ -426,22 +454,25 @@ def _stack(xs) -> Array:
 
 
 def _mass_bias_t(params: Params, q: Array, nu: Array, g_b: Array, payload: Array | float,
-                 qdd=(0.0, 0.0, 0.0)):
-    """(mass blocks, RNEA with ν̇ = (0, 0, q̈)) on tuples; q̈ = 0 gives h."""
+                 qdd=(0.0, 0.0, 0.0), fence: bool = False):
+    """(mass blocks, RNEA with ν̇ = (0, 0, q̈)) on tuples; q̈ = 0 gives h. ``fence``: see
+    :func:`_stage`."""
     qt = _t3(q)
-    R, o = _kinematics_t(params.arm, qt)
+    R, o = _kinematics_t(params.arm, qt, fence)
     li = link_inertias(params.arm, payload)
-    Mb = _crba_t(params, R, o, li)
+    Mb = _crba_t(params, R, o, li, fence)
     z3 = (0.0, 0.0, 0.0)
     h = _rnea_t(params, qt, _t3(nu), _t3(nu[3:6]), _t3(nu[6:9]), z3, z3, qdd, _t3(g_b),
-                payload, kin=(R, o))
+                payload, kin=(R, o), fence=fence)
     return Mb, h
 
 
 def mass_and_bias(params: Params, q: Array, nu: Array, g_b: Array,
-                  payload: Array | float = 0.0) -> tuple[Array, Array]:
-    """(M, h): M(q) by composite bodies (:func:`_crba_t`), h by one RNEA pass with ν̇ = 0."""
-    Mb, h = _mass_bias_t(params, q, nu, g_b, payload)
+                  payload: Array | float = 0.0, fence: bool = False) -> tuple[Array, Array]:
+    """(M, h): M(q) by composite bodies (:func:`_crba_t`), h by one RNEA pass with ν̇ = 0.
+    ``fence`` (static): the stages materialised for a loop compiled as one function
+    (:func:`_stage`); the same values."""
+    Mb, h = _mass_bias_t(params, q, nu, g_b, payload, fence=fence)
     E = np.eye(9)
     M = sum(_stack(r)[None, :] * E[:, k:k + 1] for k, r in enumerate(_mass_rows(Mb)))
     return M, _stack(h)
@@ -509,11 +540,13 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
     * ``"gauss-jordan"``: :func:`solve_spd` on the materialised 9×9 [M | Q − h]. Fewer,
       wider XLA kernels: the faster form when XLA:CPU runs the program kernel by kernel
       (under ``vmap``, batched simulation, a lone ``jit`` call).
-    * ``"gauss-jordan-fenced"``: the same with Q materialised first (:func:`_fence`, the
-      same values): the fastest form inside a loop that XLA:CPU compiles as one function (a
-      single run, :mod:`tandemarm.xla`). There XLA otherwise copies the expression behind Q
-      (the whole aerodynamic wrench of the plant: the ducted fans' Newton solves, the vanes)
-      into the elimination's fused loop, which evaluates it once per matrix entry; fenced,
+    * ``"gauss-jordan-fenced"``: the same with Q and the stages of M and h materialised
+      (:func:`_fence`, :func:`_stage`; the same values up to the last bit of a vectorised
+      cos): the fastest form inside a loop that XLA:CPU compiles as one function (a single
+      run, :mod:`tandemarm.xla`). There XLA otherwise copies the expression behind Q (the
+      whole aerodynamic wrench of the plant: the ducted fans' Newton solves, the vanes) into
+      the elimination's fused loop, which evaluates it once per matrix entry, and the
+      link rotations into every place that reads them; fenced,
       the plant's RK4 step and a single closed-loop run are faster than with either other
       form (docs/simulation.md, "Speed", measured by ``benchmarks/bench_speed.py`` and
       ``bench_profile_plant.py``). Run kernel by kernel (a batch) the fence costs a little,
@@ -533,9 +566,10 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
     if solver not in SOLVERS:
         raise ValueError(f"solver = {solver!r}: allowed {SOLVERS}")
     if solver.startswith("gauss-jordan"):
-        if solver == "gauss-jordan-fenced":
+        fence = solver == "gauss-jordan-fenced"
+        if fence:
             Q = _fence(Q)
-        M, h = mass_and_bias(params, q, nu, g_b, payload)
+        M, h = mass_and_bias(params, q, nu, g_b, payload, fence)
         if joint_inertia_add is not None:
             M = M + jnp.diag(jnp.concatenate([jnp.zeros(6), jnp.asarray(joint_inertia_add)]))
         A = _fence(jnp.concatenate([M, (Q - h)[:, None]], axis=1))
