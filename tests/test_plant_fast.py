@@ -149,3 +149,18 @@ def test_fenced_stages_give_the_same_mass_matrix_and_bias():
         np.testing.assert_allclose(h1, h0, rtol=1e-13, atol=1e-13)
         np.testing.assert_allclose(M1, Mr, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(h1, hr, rtol=1e-12, atol=1e-12)
+
+
+def test_fence_tree_hands_back_the_same_tree_and_derivative():
+    """``xla.fence_tree`` (one materialised array) returns the tree it was given, leaf for
+    leaf and bit for bit, scalars broadcast with arrays of one shape, and its derivative is
+    the identity (a + 0·a), so a fenced model has the Jacobians of the unfenced one."""
+    from tandemarm import xla
+
+    tree = {"a": (jnp.float64(1.5), jnp.array([2.0, -3.0])), "b": jnp.array([0.1, 7.0])}
+    out = jax.jit(xla.fence_tree)(tree)
+    assert jax.tree.structure(out) == jax.tree.structure(tree)
+    for got, want in zip(jax.tree.leaves(out), jax.tree.leaves(tree), strict=True):
+        np.testing.assert_array_equal(got, jnp.broadcast_to(want, (2,)))
+    J = jax.jacfwd(lambda x: xla.fence_tree((x[0], x[1] * x[2]))[1])(jnp.array([1.0, 2.0, 3.0]))
+    np.testing.assert_array_equal(J, [0.0, 3.0, 2.0])

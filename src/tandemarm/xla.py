@@ -40,8 +40,8 @@ import numpy as np
 
 __all__ = ["PROGRAMS_SWITCH", "SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "NotKeyable",
            "cache_dir", "cached_program", "configure", "enable_compilation_cache",
-           "exported", "fingerprint", "in_effect", "program", "program_dir", "program_key",
-           "programs_enabled",
+           "exported", "fence", "fence_tree", "fingerprint", "in_effect", "program",
+           "program_dir", "program_key", "programs_enabled",
            "small_loop_bytes", "source_digest"]
 
 #: XLA:CPU's name for the per-iteration byte bound below which a loop is one function.
@@ -407,3 +407,28 @@ def cached_program(name: str, key: str, export: Callable[[], object]) -> Callabl
             pass  # a pytree JAX cannot serialize: used in this process, not kept
     hit = _PROGRAMS[key] = jax.jit(exp.call)
     return hit
+
+
+# ------------------------------------------------------------------ fusion fences
+def fence(a: jax.Array) -> jax.Array:
+    """a + 0·a: the same values (a non-finite entry stays non-finite), but an op with two
+    array operands, which XLA:CPU materialises instead of copying the scalar expressions
+    behind ``a`` into every fused loop or kernel that reads it (``optimization_barrier``
+    does not: it is removed before fusion). Used where a shared, costly expression (the
+    aerodynamic wrench, a link rotation, the ducts' inflow) would otherwise be evaluated
+    once per consumer (docs/simulation.md, "Speed")."""
+    return a + 0.0 * a
+
+
+def fence_tree(tree):
+    """:func:`fence` of a pytree of scalars (or arrays of one broadcast shape): the leaves
+    stacked into one array, fenced, and handed back in the tree's structure; the same
+    values, one materialised array."""
+    import jax.numpy as jnp
+
+    leaves, tdef = jax.tree.flatten(tree)
+    arrs = [jnp.asarray(v, dtype=float) for v in leaves]
+    shape = jnp.broadcast_shapes(*[a.shape for a in arrs])
+    st = fence(jnp.stack([jnp.broadcast_to(a, shape) for a in arrs]))
+    return jax.tree.unflatten(tdef, [st[i] for i in range(len(arrs))])
+

@@ -36,6 +36,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
+from tandemarm import xla
 from tandemarm.params import Params
 
 __all__ = ["NEWTON_STEPS", "DuctState", "blade_element", "ducted_fan", "inflow"]
@@ -126,7 +127,11 @@ def inflow(params: Params, V_a: Array) -> Inflow:
                   k_t * delta * jnp.cos(alpha) * sinc_eps)
     kappa = jnp.cos(eps) - jnp.sin(alpha) * G  # cos α_t / cos α
     V_ax_t = V_ax * jnp.cos(eps) + V_h * jnp.sin(eps)  # |V0| sin α_t
-    return Inflow(V_ax, V_ax_t, kappa * u_a, kappa * v_a, (kappa * V_h) ** 2, kappa)
+    # materialised (the same values): XLA:CPU otherwise copies the deflection law's trig
+    # into each of the solve's consumers; 7–8 % off the plant step, single and batched
+    # (docs/simulation.md, "Speed")
+    return xla.fence_tree(Inflow(V_ax, V_ax_t, kappa * u_a, kappa * v_a, (kappa * V_h) ** 2,
+                                 kappa))
 
 
 def blade_element(params: Params, omega: Array, W: Array, u_t: Array, v_t: Array,

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from tandemarm import xla
 from tandemarm.model.rotations import rot_x, rot_z
 from tandemarm.params import ArmParams, Params
 
@@ -145,7 +146,8 @@ def link_inertias(arm: ArmParams, payload: Array | float | LinkInertia = 0.0) ->
 # Elementwise scalar code keeps every quantity a plain array over the batch (structure of
 # arrays under ``vmap``). The optimisation barriers mark the stages; XLA:CPU removes them
 # before fusion, so what keeps it from recomputing shared expressions in many kernels is the
-# assembly of results (:func:`_stack`) and the materialisation by :func:`_fence`.
+# assembly of results (:func:`_stack`) and the materialisation by
+# :func:`tandemarm.xla.fence`.
 
 _barrier = jax.lax.optimization_barrier
 
@@ -195,23 +197,13 @@ def _t33(X):
     return tuple(tuple(X[i, j] for j in range(3)) for i in range(3))
 
 
-def _fence_tree(tree):
-    """Materialise a tree of scalars (:func:`_fence` of the leaves stacked into one array),
-    for loops that XLA:CPU compiles as one function: there the fusion copies the scalar
-    expressions behind a stage's outputs into every consumer (the optimisation barriers are
-    removed before fusion), e.g. cos q_i into each of the ≈ 280 places that read a link
-    rotation. The same values; the stages of :func:`_stage` with ``fence``."""
-    leaves, tdef = jax.tree.flatten(tree)
-    arrs = [jnp.asarray(v, dtype=float) for v in leaves]
-    shape = jnp.broadcast_shapes(*[a.shape for a in arrs])
-    st = _fence(jnp.stack([jnp.broadcast_to(a, shape) for a in arrs]))
-    return jax.tree.unflatten(tdef, [st[i] for i in range(len(arrs))])
-
-
 def _stage(fence: bool):
     """What marks a stage of the tuple-form dynamics: an optimisation barrier (kernel by
-    kernel, the default) or, with ``fence``, :func:`_fence_tree`."""
-    return _fence_tree if fence else _barrier
+    kernel, the default) or, with ``fence``, :func:`tandemarm.xla.fence_tree`: in a loop
+    that XLA:CPU compiles as one function the fusion copies the scalar expressions behind a
+    stage's outputs into every consumer (the barriers are removed before fusion), e.g.
+    cos q_i into each of the ≈ 280 places that read a link rotation."""
+    return xla.fence_tree if fence else _barrier
 
 
 def _kinematics_t(arm: ArmParams, q, fence: bool = False):
@@ -224,7 +216,7 @@ def _kinematics_t(arm: ArmParams, q, fence: bool = False):
     o = [_t3(jnp.asarray(arm.base_offset, dtype=float))]
     trig = [(jnp.cos(q[i]), jnp.sin(q[i])) for i in range(3)]
     if fence:
-        trig = _fence_tree(trig)
+        trig = xla.fence_tree(trig)
     for i in range(3):
         ct, st = trig[i]
         ca, sa = jnp.cos(arm.alpha[i]), jnp.sin(arm.alpha[i])
@@ -517,14 +509,6 @@ def solve_spd(M: Array, b: Array) -> Array:
     return A[:, n]
 
 
-def _fence(a: Array) -> Array:
-    """a + 0·a: the same values (a non-finite entry stays non-finite), but an op with two
-    array operands, which XLA:CPU materialises instead of copying the scalar expressions
-    behind ``a`` into every kernel that reads it (``optimization_barrier`` does not: it is
-    removed before fusion)."""
-    return a + 0.0 * a
-
-
 #: Solvers of M ν̇ = Q − h in :func:`forward_dynamics`.
 SOLVERS = ("gauss-jordan", "gauss-jordan-fenced", "blocks")
 
@@ -541,15 +525,15 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
       wider XLA kernels: the faster form when XLA:CPU runs the program kernel by kernel
       (under ``vmap``, batched simulation, a lone ``jit`` call).
     * ``"gauss-jordan-fenced"``: the same with Q and the stages of M and h materialised
-      (:func:`_fence`, :func:`_stage`; the same values up to the last bit of a vectorised
-      cos): the fastest form inside a loop that XLA:CPU compiles as one function (a single
-      run, :mod:`tandemarm.xla`). There XLA otherwise copies the expression behind Q (the
-      whole aerodynamic wrench of the plant: the ducted fans' Newton solves, the vanes) into
-      the elimination's fused loop, which evaluates it once per matrix entry, and the
-      link rotations into every place that reads them; fenced,
+      (:func:`tandemarm.xla.fence`, :func:`_stage`; the same values up to the last bit of
+      a vectorised cos): the fastest form inside a loop that XLA:CPU compiles as one
+      function (a single run, :mod:`tandemarm.xla`). There XLA otherwise copies the
+      expression behind Q (the whole aerodynamic wrench of the plant: the ducted fans'
+      Newton solves, the vanes) into the elimination's fused loop, which evaluates it once
+      per matrix entry, and the link rotations into every place that reads them; fenced,
       the plant's RK4 step and a single closed-loop run are faster than with either other
       form (docs/simulation.md, "Speed", measured by ``benchmarks/bench_speed.py`` and
-      ``bench_profile_plant.py``). Run kernel by kernel (a batch) the fence costs a little,
+      ``bench_profile_plant.py``). Run kernel by kernel (a batch) the fences gain nothing,
       so batches keep ``"gauss-jordan"``.
     * ``"blocks"``: by blocks, M = [[A, B], [Bᵀ, D]] with A the 6×6 base block: X = A⁻¹ B
       and x_r = A⁻¹ r_b in closed form (:func:`_base_solve`), the joint Schur complement
@@ -568,11 +552,11 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
     if solver.startswith("gauss-jordan"):
         fence = solver == "gauss-jordan-fenced"
         if fence:
-            Q = _fence(Q)
+            Q = xla.fence(Q)
         M, h = mass_and_bias(params, q, nu, g_b, payload, fence)
         if joint_inertia_add is not None:
             M = M + jnp.diag(jnp.concatenate([jnp.zeros(6), jnp.asarray(joint_inertia_add)]))
-        A = _fence(jnp.concatenate([M, (Q - h)[:, None]], axis=1))
+        A = xla.fence(jnp.concatenate([M, (Q - h)[:, None]], axis=1))
         return solve_spd(A[:, :9], A[:, 9])
     Mb, h = _mass_bias_t(params, q, nu, g_b, payload)
     r = [Q[k] - h[k] for k in range(9)]
