@@ -13,9 +13,10 @@ whose one iteration touches fewer bytes than ``xla_cpu_small_while_loop_byte_thr
 :data:`SMALL_LOOP_BYTES` raises that threshold so that a single closed-loop run (one
 trajectory) qualifies, while a batch of 2 or more runs (``--controller both``, the Monte
 Carlo and ``reproduce`` batches) keeps the multi-kernel form: it uses both cores and, as one
-function, would compile 1.5–2× slower and run no faster per run. The closed loop picks the
-plant's linear solver to match (``multibody.forward_dynamics``); both forms give the same
-trajectory to 1e-9 (``tests/test_xla_small_loop.py``).
+function, compiles slower and runs no faster per run in a process alone (two processes at
+once are another matter: ``benchmarks/bench_batch_modes.py``, docs/simulation.md). The
+closed loop picks the plant's linear solver to match (``multibody.forward_dynamics``); both
+forms give the same trajectory to 1e-9 (``tests/test_xla_small_loop.py``).
 
 The option must be in ``XLA_FLAGS`` before JAX creates its CPU backend, so it is set when
 ``tandemarm`` is imported. It is left alone if ``XLA_FLAGS`` already has
