@@ -168,7 +168,7 @@ def plant_rk4(multibody_only: bool = False, n_single: int = 2000, batch: int = 2
         u = jnp.asarray(tr.u)
 
         def rhs(x, uu, solver):
-            return plant(p, x, uu, env, "torque")  # the default solver: the batched path
+            return plant(p, x, uu, env, "torque", solver)
         name = "plant_rk4"
 
         def single(x, us):

@@ -48,7 +48,10 @@ def main() -> None:
     from tandemarm.params import load_params
 
     p = load_params()
-    err = _mujoco.check_twin(p)
+    try:
+        err = _mujoco.check_twin(p)
+    except RuntimeError as e:
+        sys.exit(f"bench_mujoco: {e}")
     print(f"MuJoCo {mujoco.__version__} twin = our multibody to {err:.1e} (relative; "
           f"mass matrix and ν̇ at 20 random states)")
     rows: dict[str, list[float]] = {}

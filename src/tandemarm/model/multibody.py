@@ -532,9 +532,9 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
       Newton solves, the vanes) into the elimination's fused loop, which evaluates it once
       per matrix entry, and the link rotations into every place that reads them; fenced,
       the plant's RK4 step and a single closed-loop run are faster than with either other
-      form (docs/simulation.md, "Speed", measured by ``benchmarks/bench_speed.py`` and
-      ``bench_profile_plant.py``). Run kernel by kernel (a batch) the fences gain nothing,
-      so batches keep ``"gauss-jordan"``.
+      form (docs/simulation.md, "Speed", measured by ``benchmarks/bench_fences.py``). Run
+      kernel by kernel (a batch) the fences gain nothing, so batches keep
+      ``"gauss-jordan"``.
     * ``"blocks"``: by blocks, M = [[A, B], [Bᵀ, D]] with A the 6×6 base block: X = A⁻¹ B
       and x_r = A⁻¹ r_b in closed form (:func:`_base_solve`), the joint Schur complement
       S = D − Bᵀ X (3×3, the arm's inertia as seen with the base free; positive definite
