@@ -1,20 +1,23 @@
-"""A batch as XLA:CPU kernels or as one function, alone and two processes at once.
+"""A batch as XLA:CPU kernels, as one function, or in lanes; alone and two processes at once.
 
     python benchmarks/bench_batch_modes.py [--loops bc16,wbc16] [--rounds 2]
 
 tandemarm compiles a single closed-loop run as one function (``tandemarm.xla``: the
-small-loop threshold, 300 kB per iteration) and a batch as kernels, which XLA runs on all
-cores. With the fenced solve (``forward_dynamics(solver="gauss-jordan-fenced")``) a batch
-compiled as one function (the threshold raised past the batch's bytes) might compete: it
-runs on one core, so two processes (a campaign's two Dask workers, ``reproduce --jobs 2``)
-would each have one. This measures it, in child processes (the threshold is read when JAX
-starts), scenario 2's loops (60 s, seed 0) vmapped over the batch, persistent cache off:
+small-loop threshold, 300 kB per iteration). A vmapped batch is past the threshold, so XLA
+runs it as kernels, on all cores; with the threshold raised past the batch's bytes and the
+fenced solve (``forward_dynamics(solver="gauss-jordan-fenced")``) it is one function, on one
+core. Lanes (what ``Loop.run`` flies now) run each run of the batch by the single run's
+program, one thread per core. This measures the three in child processes (the threshold is
+read when JAX starts), scenario 2's loops (60 s, seed 0), persistent cache off:
 
 * **alone**: one child per mode, one after the other: compile seconds and µs per
-  run-sample (best of 4): kernels with ``"gauss-jordan"`` (what batches use) and one
-  function with ``"gauss-jordan-fenced"``;
-* **two at once**: two children of the same mode started together; the pair's throughput
-  as µs per run-sample of the two together, 1 / (1/t₁ + 1/t₂).
+  run-sample (best of 4): the vmapped batch as kernels with ``"gauss-jordan"`` (what batches
+  were), the vmapped batch as one function with ``"gauss-jordan-fenced"``, and **lanes**
+  (``Loop.run``: each run by the single run's one-function program, one thread per core;
+  what batches are now);
+* **two at once**: two children of the same mode started together (lanes: one thread
+  each, ``TANDEMARM_THREADS=1``: a campaign's two Dask workers); the pair's throughput as
+  µs per run-sample of the two together, 1 / (1/t₁ + 1/t₂).
 
 Rounds alternate the modes. Prints a table; writes ``benchmarks/results/bench_batch_modes.json``.
 Nothing in tandemarm is changed by it.
@@ -36,7 +39,8 @@ from _common import limit_threads, scenario2_loop, write_results
 limit_threads(sys.argv)
 
 MODES = {"kernels": ("gauss-jordan", None),
-         "one function": ("gauss-jordan-fenced", 1_000_000_000)}
+         "one function": ("gauss-jordan-fenced", 1_000_000_000),
+         "lanes": ("lanes", None)}
 
 
 def child(solver: str, keys: list[str]) -> None:
@@ -49,10 +53,14 @@ def child(solver: str, keys: list[str]) -> None:
     for key in keys:
         name, b = key.rstrip("0123456789"), int(key.lstrip("abcw"))
         loop, a, _, n = scenario2_loop(name, b)
-        f = jax.jit(jax.vmap(functools.partial(loop._run_one, solver=solver),
-                             in_axes=(None, 0, 0, 0)))
         t0 = time.perf_counter()
-        progs[key] = (f.lower(*a).compile(), a, n * b)
+        if solver == "lanes":  # Loop.run: the single run's program, TANDEMARM_THREADS at once
+            loop.compile(*a, batched=True)
+            progs[key] = (functools.partial(loop.run, batched=True, check=False), a, n * b)
+        else:
+            f = jax.jit(jax.vmap(functools.partial(loop._run_one, solver=solver),
+                                 in_axes=(None, 0, 0, 0)))
+            progs[key] = (f.lower(*a).compile(), a, n * b)
         out[f"{key}_compile_s"] = time.perf_counter() - t0
     for key, (c, a, n) in progs.items():
         best = float("inf")
@@ -64,9 +72,11 @@ def child(solver: str, keys: list[str]) -> None:
     print(json.dumps(out))
 
 
-def _start(mode: str, keys: str) -> subprocess.Popen:
+def _start(mode: str, keys: str, pair: bool = False) -> subprocess.Popen:
     solver, threshold = MODES[mode]
     env = dict(os.environ)
+    if solver == "lanes":  # alone: a lane per core; two processes: one lane each
+        env["TANDEMARM_THREADS"] = "1" if pair else str(os.cpu_count() or 1)
     if threshold is not None:
         env["XLA_FLAGS"] = (f"--xla_backend_extra_options=xla_cpu_small_while_loop_byte_"
                             f"threshold={threshold}")
@@ -98,7 +108,7 @@ def main() -> None:
             res = _result(_start(mode, args.loops))
             for k, v in res.items():
                 rows.setdefault(f"{mode}, alone: {k}", []).append(v)
-            pair = [_start(mode, args.loops) for _ in range(2)]
+            pair = [_start(mode, args.loops, pair=True) for _ in range(2)]
             res2 = [_result(p) for p in pair]
             for key in keys:
                 t1, t2 = res2[0][f"{key}_us"], res2[1][f"{key}_us"]

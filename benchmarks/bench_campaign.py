@@ -43,6 +43,10 @@ table and writes ``benchmarks/results/bench_campaign.json``.
 
     python benchmarks/bench_campaign.py [--controller bc] [--batch-sizes 1,4,16] [--repeat 3]
         [--runs 64] [--batch 16] [--workers 0,1,2] [--mem-runs 32,96] [--full] [--threads 1]
+        [--vs REV]
+
+``--vs REV`` runs it all on a worktree of ``REV`` first and then on this tree, back to
+back, and prints the two columns side by side.
 """
 
 from __future__ import annotations
@@ -59,7 +63,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import limit_threads, write_results
+from _common import ROOT, limit_threads, worktree_src, write_results
 
 limit_threads(sys.argv)
 
@@ -243,11 +247,18 @@ def main() -> None:
     ap.add_argument("--full", action="store_true",
                     help=f"also fly a {FULL_RUNS}-run campaign (else its time is projected)")
     ap.add_argument("--threads", default="1")
+    ap.add_argument("--vs", metavar="REV",
+                    help="run the whole bench on a worktree of REV first, then on this tree, "
+                         "and print both tables side by side")
     ap.add_argument("--child-spec", help=argparse.SUPPRESS)
     ap.add_argument("--child-out", help=argparse.SUPPRESS)
+    ap.add_argument("--side-out", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child_spec:
         child(args)
+        return
+    if args.vs:
+        side_by_side(args)
         return
     sizes = [int(s) for s in args.batch_sizes.split(",")]
     workers = [int(s) for s in args.workers.split(",")]
@@ -351,7 +362,44 @@ def main() -> None:
           f"{out['bench_wall_s']:.0f} s in all")
     keys = ("figure", "measured", "target", "verdict")
     out["table"] = [dict(zip(keys, r, strict=True)) for r in rows]
+    if args.side_out:  # one side of --vs: the parent writes both
+        Path(args.side_out).write_text(json.dumps(out))
+        return
     write_results("bench_campaign", out)
+
+
+def side_by_side(args: argparse.Namespace) -> None:
+    """``--vs REV``: the bench (every section, the same arguments) on a worktree of ``REV``,
+    then on this tree, back to back; both tables side by side; both results in the JSON."""
+    argv, skip = [], False
+    for a in sys.argv[1:]:  # the same arguments without --vs REV
+        if skip or a.startswith("--vs="):
+            skip = False
+            continue
+        skip = a == "--vs"
+        if not skip:
+            argv.append(a)
+    sides = {}
+    with worktree_src(args.vs) as base:
+        for label, src in ((args.vs, base), ("this tree", ROOT / "src")):
+            print(f"=== {label}: {src}", flush=True)
+            with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as f:
+                path = Path(f.name)
+            env = dict(os.environ, PYTHONPATH=str(src))
+            subprocess.run([sys.executable, __file__, *argv, "--side-out", str(path)],
+                           env=env, check=True)
+            sides[label] = json.loads(path.read_text())
+            path.unlink()
+    (a, ra), (b, rb) = sides.items()
+    mb = {r["figure"]: r for r in rb["table"]}
+    width = max(len(r["figure"]) for r in ra["table"])
+    print()
+    print(f"{'figure':<{width}}  {a[:12]:>14}  {b:>14}  {'target':<22} verdict (this tree)")
+    for r in ra["table"]:
+        o = mb.get(r["figure"], {"measured": "-", "target": r["target"], "verdict": ""})
+        print(f"{r['figure']:<{width}}  {r['measured']:>14}  {o['measured']:>14}  "
+              f"{o['target']:<22} {o['verdict']}")
+    write_results("bench_campaign", {"vs": args.vs, "baseline": ra, "this_tree": rb})
 
 
 if __name__ == "__main__":

@@ -8,10 +8,13 @@ environment), then on the working tree, in child processes one after the other: 
 columns come from one run, as the machine's speed moves 2× within a session. Each child:
 
 * **compile** of the closed loops on scenario 2's 60 s shape, persistent cache off: trace,
-  lower and XLA seconds and the program's StableHLO size (BC single run, BC batch of 16,
-  WBC single run);
+  lower and XLA seconds and the program's StableHLO size (BC single run, BC batch of 16
+  vmapped into one program, WBC single run); and ``Loop.compile`` of a BC batch of 16, the
+  path users take (in lanes, the single run's program, where a single run is one function);
 * **run** after compilation, best of 3: µs per sample of a single BC run (and its real-time
-  factor), µs per run-sample of BC batches of 16 and 64; where a single run's sample goes:
+  factor), µs per run-sample of BC batches of 16 and 64 by ``Loop.run`` (what a campaign,
+  ``reproduce`` and ``--controller both`` fly) and of the vmapped 16; where a single run's
+  sample goes:
   the same run with a trivial plant, and one evaluation of the loop's plant right-hand side
   in a scan (with and without the gripper force's entry);
 * **plant**: one RK4 step with aerodynamics (10 ms), single through ``simulate`` and
@@ -57,6 +60,7 @@ limit_threads(sys.argv)
 TARGETS = {
     "compile_bc_single_s": (10.0, "s", "lower"),
     "compile_bc_batch16_s": (None, "s", "lower"),
+    "compile_bc_vmap16_s": (None, "s", "lower"),
     "compile_wbc_single_s": (None, "s", "lower"),
     "hlo_ops_bc_single": (None, "ops", "lower"),
     "hlo_ops_wbc_single": (None, "ops", "lower"),
@@ -64,6 +68,7 @@ TARGETS = {
     "run_bc_single_real_time_x": (1000.0, "×", "higher"),
     "run_bc_batch16_us_per_run_sample": (5.0, "µs", "lower"),
     "run_bc_batch64_us_per_run_sample": (None, "µs", "lower"),
+    "run_bc_vmap16_us_per_run_sample": (None, "µs", "lower"),
     "run_bc_single_trivial_plant_us_per_sample": (None, "µs", "lower"),
     "loop_rhs_us_per_eval": (None, "µs", "lower"),
     "loop_rhs_no_gripper_force_us_per_eval": (None, "µs", "lower"),
@@ -187,7 +192,7 @@ def child(out: Path, cli: bool) -> None:
     import tandemarm  # noqa: F401  (x64, the XLA option)
 
     res: dict[str, float] = {"load_before": os.getloadavg()[0]}
-    for name, batch, key in (("bc", 1, "bc_single"), ("bc", 16, "bc_batch16"),
+    for name, batch, key in (("bc", 1, "bc_single"), ("bc", 16, "bc_vmap16"),
                              ("wbc", 1, "wbc_single")):
         loop, args, kw, n = scenario2_loop(name, batch)
         st, compiled = compile_stages(loop._run, *args, **kw)
@@ -200,13 +205,20 @@ def child(out: Path, cli: bool) -> None:
             res["run_bc_single_us_per_sample"] = t / n * 1e6
             res["run_bc_single_real_time_x"] = n * float(loop.ts) / t
             res.update(_where_the_sample_goes(loop, args, kw, n))
-        if key == "bc_batch16":
+        if key == "bc_vmap16":  # the vmapped program (what a batch was before lanes)
             t = _best(lambda c=compiled, a=args: c(*a))
-            res["run_bc_batch16_us_per_run_sample"] = t / (n * batch) * 1e6
-    loop, args, kw, n = scenario2_loop("bc", 64)
-    jax.block_until_ready(loop._run(*args, **kw))
-    t = _best(lambda: loop._run(*args, **kw))
-    res["run_bc_batch64_us_per_run_sample"] = t / (n * 64) * 1e6
+            res["run_bc_vmap16_us_per_run_sample"] = t / (n * batch) * 1e6
+    # batches the way users fly them: Loop.compile / Loop.run (in lanes where a single run is
+    # one function, else the vmapped program), one program from a fresh jit cache
+    for batch in (16, 64):
+        jax.clear_caches()
+        loop, (p, bp, x0, exo), kw, n = scenario2_loop("bc", batch)
+        t0 = time.perf_counter()
+        loop.compile(p, bp, x0, exo, batched=True)
+        if batch == 16:
+            res["compile_bc_batch16_s"] = time.perf_counter() - t0
+        t = _best(lambda a=(p, bp, x0, exo), lp=loop: lp.run(*a, batched=True, check=False))
+        res[f"run_bc_batch{batch}_us_per_run_sample"] = t / (n * batch) * 1e6
     res.update(plant_rk4())
     res.update(_mujoco_rows())
     if "mujoco_rk4_single_us" in res:

@@ -381,3 +381,27 @@ def test_sensor_noise_response_is_small_and_linear(params, design):
             d2 = np.abs(x2[:, sl] - x0[:, sl]).max()
             assert 0 < d1 < cap, (i, sl, d1)
             assert 1.9 < d2 / d1 < 2.1, (i, sl, d1, d2)
+
+
+def test_map_lanes_keeps_order_raises_and_drops_what_did_not_start():
+    import threading
+    import time
+
+    from tandemarm.sim.closed_loop import map_lanes
+
+    seen = []
+    assert map_lanes(lambda i: i * i, range(7), threads=3) == [i * i for i in range(7)]
+    assert map_lanes(lambda i: i + 1, [4, 5], threads=1) == [5, 6]
+    lock = threading.Lock()
+
+    def fn(i):
+        with lock:
+            seen.append(i)
+        if i == 1:
+            raise RuntimeError("lane 1 failed")
+        time.sleep(0.05)
+        return i
+
+    with pytest.raises(RuntimeError, match="lane 1"):
+        map_lanes(fn, range(40), threads=2)
+    assert len(seen) < 40  # the lanes not started when it failed were dropped

@@ -112,7 +112,12 @@ def test_loop_run_through_the_cache_equals_the_traced_loop(programs, params, mon
     res = loop.run(params, bp, x0, exo, batched=True, check=False)
     assert len(list(programs.glob("loop-*.jaxexport"))) == 1
     exo_j, x0_j, _ = loop._inputs(x0, exo, True)
-    xs, sigs, oks = loop._run(params, bp, x0_j, exo_j, batched=True, batch_params=False)
+    # the batch flies in lanes (one single run's program per run): each lane traced here
+    assert loop.one_function()
+    lanes = [loop._run(params, jax.tree.map(lambda a, i=i: a[i], bp), x0_j[i],
+                       {k: v[i] for k, v in exo_j.items()}, batched=False)
+             for i in range(x0.shape[0])]
+    xs, sigs, oks = jax.tree.map(lambda *a: np.stack(a), *lanes)
     np.testing.assert_array_equal(res.x, np.asarray(xs))
     np.testing.assert_array_equal(res.ok, np.asarray(oks))
     assert set(res.signals) >= set(sigs)

@@ -1,5 +1,6 @@
 """The XLA:CPU option set on import (tandemarm.xla): a single closed-loop run is compiled as
-one function, a batch is not, and both give the same trajectory."""
+one function, a vmapped batch is not, and both give the same trajectory; a batch flown in
+lanes is the single run's program."""
 
 from __future__ import annotations
 
@@ -91,8 +92,26 @@ def test_single_run_is_one_function_batch_is_not_and_they_agree(params):
     x0b = np.stack([design.x_trim] * nb)
     assert "xla_cpu_small_call" not in compiled_text(bpb, x0b, exob, True)
     a = loop.run(params, bp, design.x_trim, exo)
-    b = loop.run(params, bpb, x0b, exob, batched=True)
+    # the vmapped program (kernels, the other solver): what a batch is where a single run is
+    # not one function
+    exo_j, x0_j, _ = loop._inputs(x0b, exob, True)
+    vmapped = np.asarray(loop._run(params, bpb, x0_j, exo_j, batched=True)[0])
     moved = np.ptp(a.x[:, 12:15], axis=0).max()
     assert moved > 0.1  # the arm moves: the joint solve is exercised
     for j in range(nb):
-        np.testing.assert_allclose(b.x[j], a.x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(vmapped[j], a.x, rtol=0, atol=1e-9)
+    # a batch flown in lanes (Loop.run where a single run is one function): the single run
+    # bit for bit, on one thread or two
+    assert loop.one_function()
+    for threads in (1, 2):
+        b = loop.run(params, bpb, x0b, exob, batched=True, threads=threads)
+        for j in range(nb):
+            np.testing.assert_array_equal(b.x[j], a.x)
+
+
+def test_threads_from_the_environment_or_the_cores():
+    assert xla.threads({"TANDEMARM_THREADS": "3"}) == 3
+    assert xla.threads({}) >= 1
+    for bad in ("0", "-2", "two", "1.5", "2000"):
+        with pytest.raises(ValueError, match="TANDEMARM_THREADS"):
+            xla.threads({"TANDEMARM_THREADS": bad})

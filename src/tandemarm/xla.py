@@ -11,12 +11,16 @@ whose one iteration touches fewer bytes than ``xla_cpu_small_while_loop_byte_thr
 (the ``SmallWhileLoopHoistingPass``); the kernels become plain function calls.
 
 :data:`SMALL_LOOP_BYTES` raises that threshold so that a single closed-loop run (one
-trajectory) qualifies, while a batch of 2 or more runs (``--controller both``, the Monte
-Carlo and ``reproduce`` batches) keeps the multi-kernel form: it uses both cores and, as one
-function, compiles slower and runs no faster per run in a process alone (two processes at
-once are another matter: ``benchmarks/bench_batch_modes.py``, docs/simulation.md). The
-closed loop picks the plant's linear solver to match (``multibody.forward_dynamics``); both
-forms give the same trajectory to 1e-9 (``tests/test_xla_small_loop.py``).
+trajectory) qualifies; a vmapped batch of 2 or more runs does not. So a batch (``--controller
+both``, the Monte Carlo campaigns, ``reproduce``) is flown in lanes
+(``sim.closed_loop.Loop.run``): each run by the single run's program, :func:`threads` of them
+at once. A program compiled as one function runs on the thread that calls it, so one thread
+per core keeps every core busy, where the vmapped batch's kernels shared two cores worse
+(``benchmarks/bench_batch_modes.py``, docs/simulation.md, "Speed"); and a run's result is
+the single run's, bit for bit, whatever its batch or process. Where the option is not in
+effect, a batch is one vmapped program. The closed loop picks the plant's linear solver to
+match (``multibody.forward_dynamics``); both forms give the same trajectory to 1e-9
+(``tests/test_xla_small_loop.py``).
 
 The option must be in ``XLA_FLAGS`` before JAX creates its CPU backend, so it is set when
 ``tandemarm`` is imported. It is left alone if ``XLA_FLAGS`` already has
@@ -39,11 +43,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["PROGRAMS_SWITCH", "SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "NotKeyable",
+__all__ = ["PROGRAMS_SWITCH", "SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "THREADS_ENV", "NotKeyable",
            "cache_dir", "cached_program", "configure", "enable_compilation_cache",
            "exported", "fence", "fence_tree", "fingerprint", "in_effect", "program",
            "program_dir", "program_key", "programs_enabled",
-           "small_loop_bytes", "source_digest"]
+           "small_loop_bytes", "source_digest", "threads"]
 
 #: XLA:CPU's name for the per-iteration byte bound below which a loop is one function.
 SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
@@ -99,6 +103,36 @@ def in_effect() -> bool:
     backends. The closed loop picks the plant's solver by it."""
     b = small_loop_bytes()
     return b is not None and b > 1024 and not _LATE
+
+
+#: Set to a whole number of threads: how many runs of a batch in lanes fly at once.
+THREADS_ENV = "TANDEMARM_THREADS"
+
+
+def threads(environ: dict | None = None) -> int:
+    """Runs of a batch flown at once (``sim.closed_loop.Loop.run``, a batch in lanes):
+    ``TANDEMARM_THREADS``, else the cores this process may run on. A run compiled as one
+    function runs on the thread that calls it, so one thread per core keeps every core busy.
+
+    Raises
+    ------
+    ValueError
+        If ``TANDEMARM_THREADS`` is not an integer in 1 … 1024.
+    """
+    env = os.environ if environ is None else environ
+    raw = env.get(THREADS_ENV, "").strip()
+    if raw:
+        try:
+            n = int(raw)
+        except ValueError:
+            n = 0
+        if not 1 <= n <= 1024:
+            raise ValueError(f"{THREADS_ENV}={raw!r}: allowed integers 1 … 1024")
+        return n
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
 
 
 #: Seconds of compilation above which a program goes to the persistent cache.

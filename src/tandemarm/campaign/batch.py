@@ -17,9 +17,12 @@ its nominal design, as a real one would: the plant is what is uncertain.
   severity gives the run a Dryden wind at 2 m (scenario 3.3's; in 3.3 it replaces
   ``campaign.gust``, in a user mission its ``gust``), seeded by the run's gust seed.
 * Every run of the batch is one lane of :meth:`tandemarm.sim.closed_loop.Loop.run` with
-  ``batch_params=True``: the parameters are traced, so one compilation serves every vehicle
-  of the batch shape. A batch shorter than ``batch_size`` (the campaign's last) is padded
-  with copies of its last run, so every batch has the one shape.
+  ``batch_params=True``: the parameters are traced, so one compilation serves every vehicle.
+  Where XLA:CPU runs a trajectory as one function (tandemarm's default) the batch flies in
+  lanes: each run by the single run's program, one per core at once, so a run's row does not
+  depend on its batch, the batch size or the process (in this one or on a Dask worker).
+  Else the batch is one vmapped program, and a batch shorter than ``batch_size`` (the
+  campaign's last) is padded with copies of its last run, so every batch has the one shape.
 * A run whose vehicle has no hover trim, or cannot be built, is a row with ``error`` set and
   is not flown; a run whose state becomes non-finite is a row marked ``diverged`` (the scan
   holds its last finite state): neither loses the batch.
@@ -31,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
 from collections import OrderedDict
 from collections.abc import Collection, Sequence
@@ -44,7 +48,7 @@ from tandemarm.campaign.schema import draw_column
 from tandemarm.campaign.spec import Campaign, RunDraw
 from tandemarm.params import ParameterError, Params
 from tandemarm.sim import metrics as met
-from tandemarm.sim.closed_loop import stack_params
+from tandemarm.sim.closed_loop import map_lanes, stack_params
 from tandemarm.sim.controllers import controller as registered
 from tandemarm.sim.envelope import first_nonfinite
 from tandemarm.sim.scenarios import (
@@ -228,6 +232,7 @@ def _prepare(campaign: Campaign, design, draw: RunDraw, ts: float) -> _Lane:
 LANES_KEPT = 16
 
 _LANES: OrderedDict[tuple, _Lane] = OrderedDict()
+_LANES_LOCK = threading.Lock()  # the lanes of a batch prepare their runs in threads
 
 
 def _prepared(campaign: Campaign, digest: str, design, index: int, ts: float,
@@ -237,14 +242,16 @@ def _prepared(campaign: Campaign, digest: str, design, index: int, ts: float,
     prepared run depends on) was prepared before in this process; at most ``kept`` runs stay."""
     trim = np.asarray(design.x_trim, float)
     key = (digest, index, ts, trim.tobytes())
-    lane = _LANES.get(key)
-    if lane is None:
-        lane = _prepare(campaign, design, campaign.draw(index), ts)
+    with _LANES_LOCK:
+        lane = _LANES.get(key)
+        if lane is not None:
+            _LANES.move_to_end(key)
+            return lane
+    lane = _prepare(campaign, design, campaign.draw(index), ts)  # lanes prepare at once
+    with _LANES_LOCK:
         _LANES[key] = lane
         while len(_LANES) > kept:
             _LANES.popitem(last=False)
-    else:
-        _LANES.move_to_end(key)
     return lane
 
 
@@ -252,10 +259,100 @@ def _stack_tree(tree: Any, n: int) -> Any:
     return jax.tree.map(lambda a: np.repeat(np.asarray(a)[None], n, axis=0), tree)
 
 
+def _result(campaign: Campaign, controller: str, design, ln: _Lane,
+            flown: Sequence[dict[str, np.ndarray]], ts: float, keep: bool
+            ) -> tuple[dict[str, Any], dict[str, np.ndarray] | None, float]:
+    """Run ``ln``'s row, its kept trajectory (or None) and its simulated seconds, from each
+    of its mission's runs flown (``t``, ``x``, ``ok``, ``ee`` and the loop's signals)."""
+    row = _head(campaign, controller, ln.draw)
+    if ln.error:
+        return row | _error_row(ln.error), None, 0.0
+    sc = ln.scenario
+    skip = ("noise", "imu_noise", "ee_ref", "ee_mode")
+    traj, oks = {}, []
+    for run, fl in zip(sc.runs, flown, strict=True):
+        tr = {k: v for k, v in fl.items() if k not in skip}
+        if run.ee_ref is not None:
+            tr["ee_ref"] = run.gripper_target(design.x_trim)
+        traj[(run.label, controller)] = tr
+        oks.append(tr["ok"])
+    m = met.scenario_metrics(ln.params, sc, traj, (controller,))
+    row = row | row_values(m, controller, sc, oks, ts)
+    rec: dict[str, np.ndarray] | None = None
+    if keep:
+        rec = {"t": flown[0]["t"], "labels": np.array([r.label for r in sc.runs])}
+        for r_i, run in enumerate(sc.runs):
+            tr = traj[(run.label, controller)]
+            for k in TRAJ_KEYS:
+                if k in tr:
+                    rec[f"{r_i}.{k}"] = np.asarray(tr[k])
+    return row, rec, sc.duration
+
+
+def _flown(res, params: Params, lane: int) -> dict[str, np.ndarray]:
+    """Lane ``lane`` of a :class:`~tandemarm.sim.closed_loop.LoopResult` (batched, or a
+    single run for lane None) with its gripper path in the earth frame."""
+    one = lane is None
+    x = res.x if one else res.x[lane]
+    ee = np.asarray(met.gripper_world(params, x[:res.t.shape[0]]))
+    tr = {"t": res.t, "x": x, "ok": res.ok if one else res.ok[lane], "ee": ee}
+    tr.update({k: v if one else v[lane] for k, v in res.signals.items()})
+    return tr
+
+
+def _fly_in_lanes(campaign, controller, design, indices, ts, kept, loop, bp, keep, threads):
+    """Each run prepared, flown (the single run's program, each of its mission's runs) and
+    made a row in one lane, ``threads`` lanes at once (``map_lanes``): one lane's Python
+    (mission, trim, metrics) runs while the others fly, and no run is padded or filled."""
+    digest = campaign.digest
+
+    def one(i: int):
+        ln = _prepared(campaign, digest, design, i, ts, kept)
+        flown = [] if ln.error else [
+            _flown(loop.run(ln.params, bp, ln.x0, e, check=False), ln.params, None)
+            for e in ln.exo]
+        return _result(campaign, controller, design, ln, flown, ts, i in keep)
+
+    return map_lanes(one, indices, threads)
+
+
+def _fly_vmapped(campaign, controller, design, indices, batch_size, ts, kept, loop, bp, keep):
+    """The runs as one vmapped program, padded to ``batch_size`` with copies of the last run
+    that can fly (the runs that cannot are flown as that copy and not used)."""
+    digest = campaign.digest
+    lanes = [_prepared(campaign, digest, design, i, ts, kept) for i in indices]
+    good = [ln for ln in lanes if not ln.error]
+    if not good:
+        return [_result(campaign, controller, design, ln, [], ts, False) for ln in lanes]
+    fill = good[-1]
+    flown = [ln if not ln.error else fill for ln in lanes]
+    flown += [fill] * (batch_size - len(flown))
+    n_runs = len(fill.exo)
+    params = stack_params([ln.params for ln in flown for _ in range(n_runs)])
+    x0 = np.stack([ln.x0 for ln in flown for _ in range(n_runs)])
+    exo = {k: np.stack([e[k] for ln in flown for e in ln.exo]) for k in fill.exo[0]}
+    res = loop.run(params, _stack_tree(bp, len(x0)), x0, exo, batched=True, batch_params=True,
+                   check=False)
+    n = res.t.shape[0]
+    ee = np.asarray(met.gripper_world_batch(params, np.asarray(res.x)[:, :n]))
+    out = []
+    for j, ln in enumerate(lanes):
+        runs = []
+        for r_i in range(0 if ln.error else n_runs):
+            lane = j * n_runs + r_i
+            tr = {"t": res.t, "x": res.x[lane], "ok": res.ok[lane], "ee": ee[lane]}
+            tr.update({k: v[lane] for k, v in res.signals.items()})
+            runs.append(tr)
+        out.append(_result(campaign, controller, design, ln, runs, ts,
+                           ln.draw.index in keep))
+    return out
+
+
 def fly_batch(campaign: Campaign, controller: str, design, indices: Sequence[int],
-              batch_size: int, *, keep: Collection[int] = ()) -> BatchOut:
+              batch_size: int, *, keep: Collection[int] = (),
+              threads: int | None = None) -> BatchOut:
     """Fly runs ``indices`` (at most ``batch_size``) of ``campaign`` with ``controller``'s
-    nominal ``design`` in one batched program (module docstring).
+    nominal ``design`` (module docstring: in lanes, or as one vmapped program).
 
     Parameters
     ----------
@@ -267,11 +364,14 @@ def fly_batch(campaign: Campaign, controller: str, design, indices: Sequence[int
     indices : sequence of int
         Run indices, 1 … ``batch_size`` of them.
     batch_size : int
-        Runs per compiled batch (the batch is padded to it).
+        Runs per batch (a vmapped batch is padded to it).
     keep : collection of int
         Indices whose trajectories are returned (``BatchOut.trajectories[i]``: ``t`` (N,)
         [s], ``labels`` (R,), and per run r of the mission ``f"{r}.{key}"`` for
         :data:`TRAJ_KEYS`).
+    threads : int, optional
+        Runs flown at once where the batch flies in lanes (default
+        :func:`tandemarm.xla.threads`).
 
     Returns
     -------
@@ -287,54 +387,23 @@ def fly_batch(campaign: Campaign, controller: str, design, indices: Sequence[int
                          f"allowed 1 … {batch_size}")
     ctrl = registered(controller)
     ts = float(design.ts)
-    digest = campaign.digest
     kept = max(LANES_KEPT, batch_size)  # a whole batch, or the next controller finds none
-    lanes = [_prepared(campaign, digest, design, i, ts, kept) for i in indices]
-    good = [ln for ln in lanes if not ln.error]
+    loop = ctrl.loop(ts, 0, None)
+    bp = ctrl.block_params(design)
+    if campaign.plain_l1 and "l1" in bp:  # the L1 predictor as printed (eqs 29-56)
+        bp["l1"] = {**bp["l1"], "sat_aware": np.asarray(0.0)}
+    keep = set(keep)
+    if loop.one_function():
+        results = _fly_in_lanes(campaign, controller, design, indices, ts, kept, loop, bp,
+                                keep, threads)
+    else:
+        results = _fly_vmapped(campaign, controller, design, indices, batch_size, ts, kept,
+                               loop, bp, keep)
     out = BatchOut(controller, [])
-    if good:
-        fill = good[-1]
-        flown = [ln if not ln.error else fill for ln in lanes]
-        flown += [fill] * (batch_size - len(flown))
-        n_runs = len(fill.exo)
-        params = stack_params([ln.params for ln in flown for _ in range(n_runs)])
-        x0 = np.stack([ln.x0 for ln in flown for _ in range(n_runs)])
-        exo = {k: np.stack([e[k] for ln in flown for e in ln.exo]) for k in fill.exo[0]}
-        loop = ctrl.loop(ts, 0, None)
-        bp = ctrl.block_params(design)
-        if campaign.plain_l1 and "l1" in bp:  # the L1 predictor as printed (eqs 29-56)
-            bp["l1"] = {**bp["l1"], "sat_aware": np.asarray(0.0)}
-        bp = _stack_tree(bp, len(x0))
-        res = loop.run(params, bp, x0, exo, batched=True, batch_params=True, check=False)
-        n = res.t.shape[0]
-        ee = np.asarray(met.gripper_world_batch(params, np.asarray(res.x)[:, :n]))
-        skip = ("noise", "imu_noise", "ee_ref", "ee_mode")
-    for j, ln in enumerate(lanes):
-        row = _head(campaign, controller, ln.draw)
-        if ln.error:
-            out.rows.append(row | _error_row(ln.error))
-            continue
-        sc = ln.scenario
-        traj, oks = {}, []
-        for r_i, run in enumerate(sc.runs):
-            lane = j * n_runs + r_i
-            tr = {"t": res.t, "x": res.x[lane], "ok": res.ok[lane], "ee": ee[lane]}
-            tr.update({k: v[lane] for k, v in res.signals.items() if k not in skip})
-            if run.ee_ref is not None:
-                tr["ee_ref"] = run.gripper_target(design.x_trim)
-            traj[(run.label, controller)] = tr
-            oks.append(tr["ok"])
-        m = met.scenario_metrics(ln.params, sc, traj, (controller,))
-        out.rows.append(row | row_values(m, controller, sc, oks, ts))
-        out.simulated_s += sc.duration
-        if ln.draw.index in keep:
-            rec: dict[str, np.ndarray] = {"t": res.t, "labels": np.array(
-                [r.label for r in sc.runs])}
-            for r_i, run in enumerate(sc.runs):
-                tr = traj[(run.label, controller)]
-                for k in TRAJ_KEYS:
-                    if k in tr:
-                        rec[f"{r_i}.{k}"] = np.asarray(tr[k])
-            out.trajectories[ln.draw.index] = rec
+    for i, (row, rec, sim_s) in zip(indices, results, strict=True):
+        out.rows.append(row)
+        out.simulated_s += sim_s
+        if rec is not None:
+            out.trajectories[i] = rec
     out.seconds = time.perf_counter() - t0
     return out

@@ -4,12 +4,15 @@
 controller's runs into batches of ``batch_size`` consecutive indices and flies them
 (:func:`tandemarm.campaign.batch.fly_batch`):
 
-* in this process (``workers=0``), or
+* in this process (``workers=0``), its runs one per core at once (a batch in lanes,
+  :meth:`tandemarm.sim.closed_loop.Loop.run`), or
 * on a Dask cluster: a ``LocalCluster`` of ``workers`` single-threaded worker processes by
-  default, or any running scheduler (``scheduler="tcp://HOST:PORT"``). The campaign and the
-  designs are sent to the workers once; each worker compiles the batch shape once (the
-  on-disk compilation cache, :func:`tandemarm.xla.cache_dir`, is shared by the processes of
-  one machine) and flies batch after batch.
+  default, each flying its share of the cores' runs at once, or any running scheduler
+  (``scheduler="tcp://HOST:PORT"``), whose workers fly one run per task and as many tasks
+  at once as they have threads. The campaign and the designs are sent to the workers once;
+  each worker compiles the run's shape once (the on-disk compilation cache,
+  :func:`tandemarm.xla.cache_dir`, is shared by the processes of one machine) and flies
+  batch after batch.
 
 The driver writes each finished batch as one Parquet part (a temporary file renamed, so a
 part is whole or absent) with the trajectories it keeps, then reports runs done / total, runs
@@ -190,6 +193,13 @@ class _Executor:
                  scheduler: str | None, say: Callable[[str], None]):
         self.campaign, self.designs, self.say = campaign, designs, say
         self.client = self.cluster = None
+        # runs of a task flown at once (a batch in lanes, Loop.run): this process's cores; a
+        # local cluster's worker its share of them; a scheduler's worker one per task (it
+        # runs as many tasks at once as it has threads)
+        from tandemarm.xla import threads
+
+        self.threads = (None if scheduler is None and workers == 0 else
+                        1 if scheduler is not None else max(1, threads() // workers))
         if scheduler is None and workers == 0:
             return
         try:
@@ -219,12 +229,13 @@ class _Executor:
 
         if self.client is None:
             for c, chunk, keep in tasks:
-                yield fly_batch(self.campaign, c, self.designs[c], chunk, batch_size, keep=keep)
+                yield fly_batch(self.campaign, c, self.designs[c], chunk, batch_size, keep=keep,
+                                threads=self.threads)
             return
         from dask.distributed import as_completed
 
         futs = [self.client.submit(fly_batch, self._camp, c, self._designs[c], chunk,
-                                   batch_size, keep=keep, pure=False)
+                                   batch_size, keep=keep, threads=self.threads, pure=False)
                 for c, chunk, keep in tasks]
         try:
             for f in as_completed(futs):
@@ -302,7 +313,7 @@ def run_campaign(campaign: Campaign, out: str | Path, *, workers: int = 2,
     scheduler : str, optional
         Address of a running Dask scheduler (``tcp://HOST:PORT``) instead of a local cluster.
     batch_size : int
-        Runs per compiled batch (a resumed campaign keeps its directory's).
+        Runs per batch: one task, one Parquet part (a resumed campaign keeps its directory's).
     designs : dict controller → design, optional
         Designs to use instead of designing (or loading from the cache) on the nominal vehicle.
     progress : callable(str), optional
@@ -345,7 +356,7 @@ def run_campaign(campaign: Campaign, out: str | Path, *, workers: int = 2,
         t1 = time.perf_counter()
         tasks = [(c, chunk, _keep(chunk)) for c, chunk in batches]
         if tasks:
-            say("flying (the first batches compile the loop: about a minute per process)")
+            say("flying (the first batches compile the loop: 5-15 s per process)")
         sim_s = 0.0
         for b in executor.run(tasks, batch_size):
             _write_part(out, b, out / PARTS)

@@ -22,7 +22,10 @@ tests, :mod:`tandemarm.ident.flight`, which fly through this engine with their o
 
 Exogenous signals are arrays with one row per sample (references, wind, payload, the
 pre-drawn sensor noise), so a scenario is data: one compilation serves every scenario of the
-same length, batch size and loop structure, and :func:`Loop.run` ``vmap`` s over runs.
+same length and loop structure. :meth:`Loop.run` flies a batch of runs in lanes where XLA:CPU
+runs one trajectory as one function (tandemarm's default, :mod:`tandemarm.xla`): each run by
+the single run's program, one per core at once; else it ``vmap`` s the batch into one
+program.
 
 Blocks shared by every loop live here: ``sensor`` (x, noise → y: measurement = state +
 noise, seeded and pre-drawn, :func:`sensor_noise`, delayed by ``delay`` whole samples, a
@@ -56,9 +59,10 @@ SimulationDiverged` with the time, the run and the last finite state, unless
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -339,17 +343,63 @@ class Loop:
             off += size
         return jnp.concatenate([x0[None], rows[:, :18]]), sigs, rows[:, 18] > 0.5
 
+    def one_function(self) -> bool:
+        """Whether XLA:CPU runs one trajectory of this loop as one function (one plant step
+        per sample and tandemarm's small-loop option in effect, :mod:`tandemarm.xla`). Then
+        a batch is flown in lanes (:meth:`run`)."""
+        return self.n_sub == 1 and xla.in_effect()
+
     def _run_batch(self, params, bparams, x0, exo, batched: bool, batch_params: bool = False):
         # the plant's linear solver by how XLA:CPU runs the loop (multibody.forward_dynamics):
         # a single run with one plant step per sample is one function (tandemarm.xla), a
-        # batch (or a longer body) runs kernel by kernel
+        # vmapped batch (or a longer body) runs kernel by kernel
         if batched:
             return jax.vmap(functools.partial(self._run_one, solver="gauss-jordan"),
                             in_axes=(0 if batch_params else None, 0, 0, 0))(
                 params, bparams, x0, exo)
-        one_function = self.n_sub == 1 and xla.in_effect()
-        return self._run_one(params, bparams, x0, exo,
-                             solver="gauss-jordan-fenced" if one_function else "gauss-jordan")
+        return self._run_one(params, bparams, x0, exo, solver="gauss-jordan-fenced"
+                             if self.one_function() else "gauss-jordan")
+
+    # ------------------------------------------------- a batch in lanes
+    @staticmethod
+    def _lane(args: tuple, i: int, batch_params: bool) -> tuple:
+        """Run ``i``'s arguments of a batch's ``(params, bparams, x0, exo)`` (NumPy)."""
+        params, bparams, x0, exo = args
+        take = functools.partial(_row, i=i)
+        return (jax.tree.map(take, params) if batch_params else params,
+                jax.tree.map(take, bparams), x0[i], {k: v[i] for k, v in exo.items()})
+
+    def _lane_call(self, args: tuple, batch_params: bool) -> tuple[Callable, Callable]:
+        """``(lane, call)``: ``lane(i)`` the arguments of run ``i`` of the batch ``args``,
+        ``call(lane_args)`` the single run's program (the exported-program cache's, else
+        the jitted loop)."""
+        params, bparams, x0, exo = args
+        host = (jax.tree.map(np.asarray, params) if batch_params else params,
+                jax.tree.map(np.asarray, bparams), np.asarray(x0),
+                {k: np.asarray(v) for k, v in exo.items()})
+
+        def lane(i: int) -> tuple:
+            return self._lane(host, i, batch_params)
+
+        prog = self._program(lane(0), False, False)
+        if prog is None:
+            def call(a):
+                return self._run(*a, batched=False)
+        else:
+            def call(a, c=prog[0]):
+                return c(*jax.tree.leaves(a))
+        return lane, call
+
+    def _run_lanes(self, args: tuple, batch_params: bool, threads: int | None):
+        """The batch ``args`` flown run by run with the single run's program, ``threads``
+        runs at once (default :func:`tandemarm.xla.threads`): as one function a run uses one
+        core, so runs on as many threads as cores share the machine (docs/simulation.md,
+        "Speed"). Each run's result is the single run's, bit for bit, whatever the batch,
+        its order or the threads. Returns ``(x, signals, ok)`` stacked along the batch."""
+        lane, call = self._lane_call(args, batch_params)
+        outs = map_lanes(lambda i: jax.device_get(call(lane(i))),
+                         range(int(np.shape(args[2])[0])), threads)
+        return jax.tree.map(lambda *a: np.stack(a), *outs)
 
     def _inputs(self, x0, exo: Mapping[str, Any], batched: bool):
         absent = [k for k in self.optional if k not in exo]
@@ -377,6 +427,10 @@ class Loop:
         (``jax.ShapeDtypeStruct``)."""
         exo_j, x0, _ = self._inputs(x0, exo, batched)
         self._check_batch_params(batched, batch_params)
+        if batched and self.one_function():  # a batch in lanes: the single run's program
+            lane, _ = self._lane_call((params, bparams, x0, exo_j), batch_params)
+            info = self.compile(*lane(0))
+            return _with_batch(info, int(x0.shape[0]))
         prog = self._program((params, bparams, x0, exo_j), batched, batch_params)
         if prog is None:
             lowered = self._run.lower(params, bparams, x0, exo_j, batched=batched,
@@ -397,6 +451,9 @@ class Loop:
         by tracing the loop."""
         exo_j, x0, _ = self._inputs(x0, exo, batched)
         self._check_batch_params(batched, batch_params)
+        if batched and self.one_function():
+            lane, _ = self._lane_call((params, bparams, x0, exo_j), batch_params)
+            return _with_batch(self.output_shapes(*lane(0)), int(x0.shape[0]))
         prog = self._program((params, bparams, x0, exo_j), batched, batch_params)
         if prog is None:
             return jax.eval_shape(functools.partial(self._run, batched=batched,
@@ -406,8 +463,8 @@ class Loop:
         return jax.eval_shape(call, *leaves)
 
     def run(self, params: Params, bparams: Mapping[str, Any], x0, exo: Mapping[str, Any], *,
-            batched: bool = False, batch_params: bool = False, check: bool = True
-            ) -> LoopResult:
+            batched: bool = False, batch_params: bool = False, check: bool = True,
+            threads: int | None = None) -> LoopResult:
         """Simulate; ``exo[name]`` has one row per sample (a leading batch axis if batched).
 
         Parameters
@@ -421,7 +478,10 @@ class Loop:
         exo : mapping name → array, (N, …) or (batch, N, …)
             The exogenous signals named at construction.
         batched : bool
-            ``vmap`` over the leading axis of ``bparams``, ``x0`` and ``exo``.
+            A batch of runs along the leading axis of ``bparams``, ``x0`` and ``exo``: where
+            a single run is one function (:meth:`one_function`), flown in lanes, each run by
+            the single run's program, ``threads`` at once (its result is the single run's,
+            bit for bit); else ``vmap`` ped into one program (XLA's kernels, on every core).
         batch_params : bool
             With ``batched``: ``params`` is one vehicle per run, its leaves stacked along a
             leading axis (``jax.tree.map(jnp.stack, ...)`` of parameter sets with the same
@@ -430,6 +490,8 @@ class Loop:
             :mod:`tandemarm.campaign`).
         check : bool
             Raise :class:`SimulationDiverged` if a state became non-finite.
+        threads : int, optional
+            Runs of a batch in lanes flown at once (default :func:`tandemarm.xla.threads`).
 
         Returns
         -------
@@ -437,13 +499,16 @@ class Loop:
         """
         exo_j, x0, n = self._inputs(x0, exo, batched)
         self._check_batch_params(batched, batch_params)
-        prog = self._program((params, bparams, x0, exo_j), batched, batch_params)
-        if prog is None:
-            xs, sigs, oks = self._run(params, bparams, x0, exo_j, batched=batched,
-                                      batch_params=batch_params)
+        if batched and self.one_function():
+            xs, sigs, oks = self._run_lanes((params, bparams, x0, exo_j), batch_params, threads)
         else:
-            call, leaves = prog
-            xs, sigs, oks = call(*leaves)
+            prog = self._program((params, bparams, x0, exo_j), batched, batch_params)
+            if prog is None:
+                xs, sigs, oks = self._run(params, bparams, x0, exo_j, batched=batched,
+                                          batch_params=batch_params)
+            else:
+                call, leaves = prog
+                xs, sigs, oks = call(*leaves)
         signals = {k: np.asarray(v, dtype=float) for k, v in exo_j.items()}
         signals.update({k: np.asarray(v) for k, v in sigs.items()})
         res = LoopResult(t=np.arange(n) * self.ts, x=np.asarray(xs), signals=signals,
@@ -481,6 +546,35 @@ class Loop:
         if batch_params and not batched:
             raise WiringError("batch_params=True needs batched=True (one vehicle per run of "
                               "a batch)")
+
+
+def map_lanes(fn: Callable[[Any], Any], items: Iterable[Any], threads: int | None = None
+              ) -> list[Any]:
+    """``[fn(item) for item in items]``, ``threads`` at once (default
+    :func:`tandemarm.xla.threads`; one: in this thread), in the items' order; an exception
+    of ``fn`` (or Ctrl-C) is raised here once the lanes running finish, the items not
+    started dropped. The lanes of a batch (:meth:`Loop.run`, a campaign's batch): a closed
+    loop compiled as one function runs on the thread that calls it, and releases the
+    interpreter while it runs."""
+    items = list(items)
+    n = min(len(items), xla.threads() if threads is None else int(threads))
+    if n <= 1:
+        return [fn(i) for i in items]
+    pool = concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="tandemarm-lane")
+    try:
+        futs = [pool.submit(fn, i) for i in items]
+        return [f.result() for f in futs]
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _row(a, i: int):
+    return a[i]
+
+
+def _with_batch(info, b: int):
+    """Output shapes of a single run with a leading batch axis of ``b``."""
+    return jax.tree.map(lambda s: jax.ShapeDtypeStruct((b, *s.shape), s.dtype), info)
 
 
 def stack_params(params: Sequence[Params]) -> Params:
@@ -619,11 +713,19 @@ def mix_and_clip(params: Params, u_b):
             jnp.clip(de, -mx.delta_max, mx.delta_max))
 
 
+#: Relative margin of the saturation flags: a command within ``CLIP_TOL`` × its limit of the
+#: limit counts as at it, not clipped. The whole-body controller's allocation puts commands
+#: on the limit; without the margin, rounding in the last digit decided the flag (one
+#: sample of scenario 1's WBC x step flipped between two exact-to-1e-12 forms of the loop).
+CLIP_TOL = 1e-12
+
+
 def actuator_block() -> Block:
     """``u_b, tau_cmd → omega, delta, tau`` with the actuator limits and saturation flags.
 
     ``sat_omega`` (4,), ``sat_delta`` (2,), ``sat_tau`` (3,): 1.0 where the command was
-    clipped in that sample (the torque–speed line acts later, inside the plant).
+    clipped in that sample, by more than :data:`CLIP_TOL` of the limit (the torque–speed
+    line acts later, inside the plant).
     """
 
     def init(params, bp):
@@ -631,12 +733,16 @@ def actuator_block() -> Block:
 
     def step(params, bp, state, s):
         om, de, om_c, de_c = mix_and_clip(params, s["u_b"])
+        mx = params.mixer
         tmax = params.joint.torque_max
         tau = jnp.clip(s["tau_cmd"], -tmax, tmax)
         return state, {"omega": om_c, "delta": de_c, "tau": tau,
-                       "sat_omega": (om_c != om).astype(float),
-                       "sat_delta": (de_c != de).astype(float),
-                       "sat_tau": (jnp.abs(s["tau_cmd"]) >= tmax * (1 - 1e-12)).astype(float)}
+                       "sat_omega": (jnp.abs(om - om_c) > CLIP_TOL * mx.omega_max
+                                     ).astype(float),
+                       "sat_delta": (jnp.abs(de - de_c) > CLIP_TOL * mx.delta_max
+                                     ).astype(float),
+                       "sat_tau": (jnp.abs(s["tau_cmd"]) >= tmax * (1 - CLIP_TOL)
+                                   ).astype(float)}
 
     return Block("actuators", ("u_b", "tau_cmd"),
                  ("omega", "delta", "tau", "sat_omega", "sat_delta", "sat_tau"), init, step)

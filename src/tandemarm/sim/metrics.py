@@ -44,6 +44,7 @@ __all__ = [
     "LOST_DISTANCE_M",
     "derived",
     "describe_lost",
+    "gripper_world",
     "gripper_world_batch",
     "lost_control",
     "lost_runs",
@@ -101,6 +102,14 @@ def _per_sample(params: Params, x, omega, delta, tau, wind, payload, x_trim, ub_
         cat(x, x_trim), cat(omega, om0), cat(delta, de0), cat(tau, tau0),
         cat(wind, jnp.zeros(3)), cat(payload, jnp.zeros(())))
     return ee, xdot[:-1], F[:-1], M[:-1], F[-1], M[-1]
+
+
+@jax.jit
+@jax.jit
+def gripper_world(params: Params, x):
+    """Gripper position in the earth frame [m], (N, 3), of one run's states ``x`` (N, 18)
+    (compiled: one program per run length, where op-by-op it cost 14 ms per 60 s run)."""
+    return jax.vmap(lambda s: _ee_world(params, s))(x)
 
 
 @jax.jit
