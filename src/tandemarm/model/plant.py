@@ -180,7 +180,12 @@ def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj:
     W_b = aero.wrench
     tau_ext = None
     if env.f_ee is not None:  # a force on the gripper: generalised force Jᵀ f (body frame)
-        w_ext, tau_ext = mb.gripper_wrench(params.arm, q, R.T @ env.f_ee)
+        # computed only where the force is not zero (a branch in a loop compiled as one
+        # function; both sides under vmap): zero adds exactly nothing to W_b and the torques
+        f_b = R.T @ env.f_ee
+        w_ext, tau_ext = jax.lax.cond(
+            jnp.any(env.f_ee != 0.0), lambda: mb.gripper_wrench(params.arm, q, f_b),
+            lambda: (jnp.zeros(6), jnp.zeros(3)))
         W_b = W_b + w_ext
     if joint_mode == "torque":
         Q = jnp.concatenate([W_b, uj if tau_ext is None else uj + tau_ext])
