@@ -148,8 +148,9 @@ def plant_rk4(multibody_only: bool = False, n_single: int = 2000, batch: int = 2
     env = Env.calm(0.0)
     x0 = jnp.asarray(tr.x)
     # the solver simulate picks (a baseline revision may not have the fenced one)
-    one = ("gauss-jordan-fenced" if xla.in_effect() and "gauss-jordan-fenced" in mb.SOLVERS
-           else "gauss-jordan")
+    one = (getattr(mb, "ONE_FUNCTION_SOLVER", "gauss-jordan-fenced"
+                   if "gauss-jordan-fenced" in mb.SOLVERS else "gauss-jordan")
+           if xla.in_effect() else "gauss-jordan")
     if multibody_only:
         nu0 = jnp.concatenate([x0[6:12], x0[15:18]])
         R0 = euler_to_rotation(x0[3], x0[4], x0[5])

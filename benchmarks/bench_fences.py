@@ -8,7 +8,8 @@ an array op on two operands (a + 0·a, :func:`tandemarm.xla.fence`) does. This b
 compiles, in this process, scenario 2's BC closed loop (60 s, seed 0, a single run: one
 function) and the plant's RK4 step (2,000 steps of 10 ms from the hover trim) with each
 of the plant's solvers of M ν̇ = Q − h (``"gauss-jordan"``: no fences; ``"gauss-jordan-fenced"``:
-Q and the stages of M and h fenced, what a single run uses; ``"blocks"``), each with the
+Q and the stages of M and h fenced; ``"blocks"``; ``"blocks-fenced"``, the same fences
+and the block solve's stages, what a single run uses), each with the
 ducts' inflow fenced (as ``ducted_fan.inflow`` is) and not (patched out here), and the
 loop's batch of 16 (``"gauss-jordan"``) with the inflow fenced and not. Each is a fresh
 trace and compilation (persistent cache off); runs alternate, best of ``--repeat``.
@@ -101,7 +102,7 @@ def main() -> None:
     for inflow in (True, False):
         ducted_fan.xla = real_xla if inflow else unfenced
         try:
-            for solver in ("gauss-jordan", "gauss-jordan-fenced", "blocks"):
+            for solver in ("gauss-jordan", "gauss-jordan-fenced", "blocks", "blocks-fenced"):
                 jax.clear_caches()
                 cpl.composite_loop.cache_clear()
                 loop, a, kw, n = scenario2_loop("bc", 1)

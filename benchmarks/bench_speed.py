@@ -143,10 +143,11 @@ def _where_the_sample_goes(loop, args, kw, n: int) -> dict[str, float]:
     p = args[0]
     tr = hover_trim(p)
     om, de = mixer(p, jnp.asarray(tr.ub))
-    from tandemarm.model.multibody import SOLVERS  # the one-function solver the loop uses
+    from tandemarm.model import multibody as mb  # the one-function solver the loop uses
 
-    f = loop._plant_rhs(p, {}, "gauss-jordan-fenced" if "gauss-jordan-fenced" in SOLVERS
-                        else "blocks")
+    one = getattr(mb, "ONE_FUNCTION_SOLVER",
+                  "gauss-jordan-fenced" if "gauss-jordan-fenced" in mb.SOLVERS else "blocks")
+    f = loop._plant_rhs(p, {}, one)
     base = (om, de, jnp.asarray(tr.joint_torque), jnp.zeros(3), link_inertias(p.arm, 0.0))
     m = 4000
     for key, held in (("loop_rhs_us_per_eval", (*base, jnp.zeros(3))),

@@ -32,6 +32,7 @@ _mass_matrix = jax.jit(mb.mass_matrix)
 _rnea = jax.jit(mb.rnea)
 _fd = jax.jit(mb.forward_dynamics)
 _fd_blocks = jax.jit(functools.partial(mb.forward_dynamics, solver="blocks"))
+_fd_one = jax.jit(functools.partial(mb.forward_dynamics, solver=mb.ONE_FUNCTION_SOLVER))
 _fd_prescribed = jax.jit(mb.forward_dynamics_prescribed)
 _end_effector = jax.jit(mb.end_effector)
 
@@ -143,9 +144,11 @@ def test_forward_dynamics_vs_aba(payload):
         a_pin = pin.aba(pa.model, pa.data, s.q_pin, s.nu, Q)
         a = _fd(P, s.q, s.nu, Q, s.g_b, s.payload)
         _check(f"forward_dynamics[{k}]", a, a_pin)
-        # the block (Schur-complement) solver of the single closed-loop run
+        # the block (Schur-complement) solver, and fenced: the single closed-loop run's
         _check(f"forward_dynamics blocks[{k}]", _fd_blocks(P, s.q, s.nu, Q, s.g_b, s.payload),
                a_pin)
+        _check(f"forward_dynamics {mb.ONE_FUNCTION_SOLVER}[{k}]",
+               _fd_one(P, s.q, s.nu, Q, s.g_b, s.payload), a_pin)
 
 
 @PAYLOADS

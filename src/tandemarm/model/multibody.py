@@ -32,6 +32,8 @@ from tandemarm.model.rotations import rot_x, rot_z
 from tandemarm.params import ArmParams, Params
 
 __all__ = [
+    "ONE_FUNCTION_SOLVER",
+    "SOLVERS",
     "ArmKinematics",
     "LinkInertia",
     "arm_kinematics",
@@ -510,7 +512,11 @@ def solve_spd(M: Array, b: Array) -> Array:
 
 
 #: Solvers of M ν̇ = Q − h in :func:`forward_dynamics`.
-SOLVERS = ("gauss-jordan", "gauss-jordan-fenced", "blocks")
+SOLVERS = ("gauss-jordan", "gauss-jordan-fenced", "blocks", "blocks-fenced")
+#: The solver of a loop that XLA:CPU compiles as one function (a single closed-loop run and
+#: each lane of a batch, :class:`tandemarm.sim.closed_loop.Loop`; :func:`tandemarm.sim.
+#: integrate.simulate`): the fastest there (:func:`forward_dynamics`).
+ONE_FUNCTION_SOLVER = "blocks-fenced"
 
 
 def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
@@ -519,29 +525,26 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
     """ν̇ for applied generalised forces Q = [F_b, M_b, τ] (torque-driven joints).
 
     M by composite bodies and h by one RNEA pass (:func:`_mass_bias_t`), then M ν̇ = Q − h
-    by one of two exact solvers (``solver``, static), equal to rounding:
+    by one of four exact solvers (``solver``, static), equal to rounding:
 
     * ``"gauss-jordan"``: :func:`solve_spd` on the materialised 9×9 [M | Q − h]. Fewer,
       wider XLA kernels: the faster form when XLA:CPU runs the program kernel by kernel
-      (under ``vmap``, batched simulation, a lone ``jit`` call).
-    * ``"gauss-jordan-fenced"``: the same with Q and the stages of M and h materialised
-      (:func:`tandemarm.xla.fence`, :func:`_stage`; the same values up to the last bit of
-      a vectorised cos): the fastest form inside a loop that XLA:CPU compiles as one
-      function (a single run, :mod:`tandemarm.xla`). There XLA otherwise copies the
-      expression behind Q (the whole aerodynamic wrench of the plant: the ducted fans'
-      Newton solves, the vanes) into the elimination's fused loop, which evaluates it once
-      per matrix entry, and the link rotations into every place that reads them; fenced,
-      the plant's RK4 step and a single closed-loop run are faster than with either other
-      form (docs/simulation.md, "Speed", measured by ``benchmarks/bench_fences.py``). Run
-      kernel by kernel (a batch) the fences gain nothing, so batches keep
-      ``"gauss-jordan"``.
+      (under ``vmap``, batched simulation, a lone ``jit`` call), and the default.
     * ``"blocks"``: by blocks, M = [[A, B], [Bᵀ, D]] with A the 6×6 base block: X = A⁻¹ B
       and x_r = A⁻¹ r_b in closed form (:func:`_base_solve`), the joint Schur complement
       S = D − Bᵀ X (3×3, the arm's inertia as seen with the base free; positive definite
-      with M, so no pivoting), q̈ = S⁻¹ (r_q − Bᵀ x_r), a = x_r − X q̈. Less arithmetic
-      (no 9×9 elimination): 2.2 against 4.0 µs per evaluation of the dynamics alone in one
-      function, but 12.8 against 7.5 µs run kernel by kernel (a scan of 2000 evaluations;
-      ``benchmarks/bench_profile_plant.py`` has the rows).
+      with M, so no pivoting), q̈ = S⁻¹ (r_q − Bᵀ x_r), a = x_r − X q̈. Less arithmetic (no
+      9×9 elimination), but many more, smaller kernels.
+    * ``"gauss-jordan-fenced"``, ``"blocks-fenced"``: the same with Q and the stages of M, h
+      (and of the block solve) materialised (:func:`tandemarm.xla.fence`, :func:`_stage`;
+      the same values up to the last bit of a vectorised cos). Inside a loop that XLA:CPU
+      compiles as one function (a single run, :mod:`tandemarm.xla`), XLA's fusion otherwise
+      copies the expression behind Q (the whole aerodynamic wrench of the plant: the ducted
+      fans' Newton solves, the vanes) into the solve, which evaluates it once per use, and
+      the link rotations into every place that reads them. There ``"blocks-fenced"`` is
+      the fastest (:data:`ONE_FUNCTION_SOLVER`): the plant's RK4 step 5.4 against 9.0 µs
+      for ``"gauss-jordan-fenced"``, a BC closed-loop sample 7.9 against 11.8 µs
+      (docs/simulation.md, "Speed"; ``benchmarks/bench_fences.py``).
 
     ``joint_inertia_add`` (3,) [kg m²], optional, is added to the joint diagonal of M: the
     implicit (backward-Euler) treatment of a joint damping b over a step h is
@@ -549,8 +552,8 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
     """
     if solver not in SOLVERS:
         raise ValueError(f"solver = {solver!r}: allowed {SOLVERS}")
+    fence = solver.endswith("-fenced")
     if solver.startswith("gauss-jordan"):
-        fence = solver == "gauss-jordan-fenced"
         if fence:
             Q = xla.fence(Q)
         M, h = mass_and_bias(params, q, nu, g_b, payload, fence)
@@ -558,17 +561,20 @@ def forward_dynamics(params: Params, q: Array, nu: Array, Q: Array, g_b: Array,
             M = M + jnp.diag(jnp.concatenate([jnp.zeros(6), jnp.asarray(joint_inertia_add)]))
         A = xla.fence(jnp.concatenate([M, (Q - h)[:, None]], axis=1))
         return solve_spd(A[:, :9], A[:, 9])
-    Mb, h = _mass_bias_t(params, q, nu, g_b, payload)
+    stage = _stage(fence)
+    if fence:
+        Q = xla.fence(Q)
+    Mb, h = _mass_bias_t(params, q, nu, g_b, payload, fence=fence)
     r = [Q[k] - h[k] for k in range(9)]
-    Ici = _barrier(_icom_inv(Mb))
+    Ici = stage(_icom_inv(Mb))
     X = [_base_solve(Mb, Ici, Mb.Bv[j], Mb.Bw[j]) for j in range(3)]
     xr = _base_solve(Mb, Ici, tuple(r[0:3]), tuple(r[3:6]))
-    X, xr = _barrier((tuple(X), xr))
+    X, xr = stage((tuple(X), xr))
     add = (0.0, 0.0, 0.0) if joint_inertia_add is None else _t3(joint_inertia_add)
     S = tuple(tuple(Mb.D[j][k] - _dot(Mb.Bv[j], X[k][0]) - _dot(Mb.Bw[j], X[k][1])
                     + (add[j] if j == k else 0.0) for k in range(3)) for j in range(3))
     s = tuple(r[6 + j] - _dot(Mb.Bv[j], xr[0]) - _dot(Mb.Bw[j], xr[1]) for j in range(3))
-    qdd = _barrier(_mvt(_inv3(S), s))
+    qdd = stage(_mvt(_inv3(S), s))
     a1 = tuple(xr[0][a] - sum(X[k][0][a] * qdd[k] for k in range(3)) for a in range(3))
     a2 = tuple(xr[1][a] - sum(X[k][1][a] * qdd[k] for k in range(3)) for a in range(3))
     return _stack((*a1, *a2, *qdd))

@@ -210,7 +210,7 @@ def plant(params: Params, x: Array, u: Array, env: Env, joint_mode: str = "torqu
     Pure and traceable: use it under ``jit``, ``vmap``, ``jacfwd``. ``joint_mode`` is static,
     and so is ``solver`` (torque mode): the linear solver of
     :func:`tandemarm.model.multibody.forward_dynamics`, all exact; the default is the
-    fastest kernel by kernel (``vmap``, ``jacfwd``), ``"gauss-jordan-fenced"`` inside a
+    fastest kernel by kernel (``vmap``, ``jacfwd``), ``"blocks-fenced"`` inside a
     loop that XLA:CPU compiles as one function (:func:`tandemarm.sim.integrate.simulate`).
     """
     return _dynamics(params, x, u, env, joint_mode, solver)[0]

@@ -74,7 +74,7 @@ from jax import Array
 from tandemarm import xla
 from tandemarm.control.estimator import imu_sigma
 from tandemarm.model.actuators import joint_torque_limits
-from tandemarm.model.multibody import link_inertias
+from tandemarm.model.multibody import ONE_FUNCTION_SOLVER, link_inertias
 from tandemarm.model.plant import STATE_NAMES, Env, mixer, plant_actuated
 from tandemarm.model.rotations import euler_to_rotation
 from tandemarm.params import Params
@@ -357,7 +357,7 @@ class Loop:
             return jax.vmap(functools.partial(self._run_one, solver="gauss-jordan"),
                             in_axes=(0 if batch_params else None, 0, 0, 0))(
                 params, bparams, x0, exo)
-        return self._run_one(params, bparams, x0, exo, solver="gauss-jordan-fenced"
+        return self._run_one(params, bparams, x0, exo, solver=ONE_FUNCTION_SOLVER
                              if self.one_function() else "gauss-jordan")
 
     # ------------------------------------------------- a batch in lanes

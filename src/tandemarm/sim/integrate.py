@@ -17,6 +17,7 @@ import numpy as np
 from jax import Array
 
 from tandemarm import xla
+from tandemarm.model.multibody import ONE_FUNCTION_SOLVER
 from tandemarm.model.plant import STATE_NAMES, plant
 from tandemarm.sim.envelope import first_nonfinite
 
@@ -153,8 +154,8 @@ def simulate(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
     x0 = jnp.asarray(x0n)
     us = jnp.asarray(usn)
     # one trajectory's scan is one function where tandemarm's XLA option is in effect: there
-    # the fenced Gauss–Jordan solve is the fastest (multibody.forward_dynamics)
-    solver = "gauss-jordan-fenced" if xla.in_effect() else "gauss-jordan"
+    # the fenced block solve is the fastest (multibody.forward_dynamics)
+    solver = ONE_FUNCTION_SOLVER if xla.in_effect() else "gauss-jordan"
     traj, oks = _plant_run(params, x0, us, env, dt_f, joint_mode, solver)
     if check:
         check_finite(traj, oks, dt_f, STATE_NAMES)
