@@ -123,7 +123,9 @@ def plant_rk4(multibody_only: bool = False, n_single: int = 2000, batch: int = 2
     """Our RK4 step of 10 ms, µs per step: one trajectory of ``n_single`` steps by
     :func:`tandemarm.sim.integrate.simulate` (the path users call), and ``batch`` vmapped
     trajectories of ``n_batch`` steps of ``integrate`` (the batched path), best of
-    ``repeat`` after compilation, from the hover trim.
+    ``repeat`` after compilation, from the hover trim; the batch with aerodynamics by
+    ``simulate_batch`` where it exists (each trajectory ``simulate``'s program, one per core:
+    the batched path users call), the vmapped ``integrate`` also as ``…_vmap{batch}…``.
 
     ``multibody_only``: the plant without aerodynamics (what MuJoCo's twin computes,
     ``benchmarks/_mujoco.py``): ẋ from :func:`tandemarm.model.multibody.forward_dynamics`
@@ -134,6 +136,7 @@ def plant_rk4(multibody_only: bool = False, n_single: int = 2000, batch: int = 2
     ``…_batch{batch}_us_per_traj``, prefixed ``multibody_rk4`` or ``plant_rk4``."""
     import jax
     import jax.numpy as jnp
+    import numpy as np
 
     from tandemarm import xla
     from tandemarm.model import multibody as mb
@@ -185,5 +188,18 @@ def plant_rk4(multibody_only: bool = False, n_single: int = 2000, batch: int = 2
     xb, usb = jnp.tile(x0, (batch, 1)), jnp.tile(u, (batch, n_batch, 1))
     jax.block_until_ready(batched(xb, usb))
     tb = best_time(batched, xb, usb, repeat=repeat)
-    return {f"{name}_single_us": t1 / n_single * 1e6,
-            f"{name}_batch{batch}_us_per_traj": tb / (n_batch * batch) * 1e6}
+    out = {f"{name}_single_us": t1 / n_single * 1e6,
+           f"{name}_vmap{batch}_us_per_traj": tb / (n_batch * batch) * 1e6,
+           f"{name}_batch{batch}_us_per_traj": tb / (n_batch * batch) * 1e6}
+    import tandemarm.sim.integrate as integ
+
+    if not multibody_only and hasattr(integ, "simulate_batch"):
+        # the batched path users call: each trajectory simulate's program, one per core
+        xn, un = np.asarray(xb), np.asarray(usb)
+
+        def lanes(a, b):
+            return integ.simulate_batch(p, a, b, env, 0.01, check=False)
+        lanes(xn, un)
+        tl = best_time(lanes, xn, un, repeat=repeat)
+        out[f"{name}_batch{batch}_us_per_traj"] = tl / (n_batch * batch) * 1e6
+    return out

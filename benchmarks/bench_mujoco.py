@@ -65,7 +65,8 @@ def main() -> None:
     med = {k: statistics.median(v) for k, v in rows.items()}
     labels = {
         "plant_rk4_single_us": "ours, plant with aerodynamics, single (simulate)",
-        "plant_rk4_batch256_us_per_traj": "ours, plant with aerodynamics, vmap 256",
+        "plant_rk4_batch256_us_per_traj": "ours, plant with aerodynamics, simulate_batch 256",
+        "plant_rk4_vmap256_us_per_traj": "ours, plant with aerodynamics, vmap 256",
         "multibody_rk4_single_us": "ours, multibody only, single",
         "multibody_rk4_batch256_us_per_traj": "ours, multibody only, vmap 256",
         "mujoco_rk4_single_us": "MuJoCo, multibody only, single (rollout)",

@@ -18,9 +18,11 @@ columns come from one run, as the machine's speed moves 2× within a session. Ea
   the same run with a trivial plant, and one evaluation of the loop's plant right-hand side
   in a scan (with and without the gripper force's entry);
 * **plant**: one RK4 step with aerodynamics (10 ms), single through ``simulate`` and
-  vmapped over 256 trajectories, µs per trajectory-step; beside it MuJoCo's RK4 on the same
-  multibody without aerodynamics (``_mujoco.py``, if ``mujoco`` is installed: the ``bench``
-  extras), checked to be the same multibody first, and our multibody alone; the ratios
+  256 trajectories through ``simulate_batch`` (one per core; the vmapped
+  ``integrate`` where it does not exist, and as its own row), µs per trajectory-step;
+  beside it MuJoCo's RK4 on the same multibody without aerodynamics (``_mujoco.py``, if
+  ``mujoco`` is installed: the ``bench`` extras), checked to be the same multibody first,
+  and our multibody alone; the ratios
   ours / MuJoCo are issue 16's target (below 1);
 * **CLI** (unless ``--no-cli``): ``tandemarm scenario 1 --controller bc`` wall seconds with
   an empty compilation cache and no exported programs (the design cached: it is loaded from
@@ -74,6 +76,7 @@ TARGETS = {
     "loop_rhs_no_gripper_force_us_per_eval": (None, "µs", "lower"),
     "plant_rk4_single_us": (None, "µs", "lower"),
     "plant_rk4_batch256_us_per_traj": (None, "µs", "lower"),
+    "plant_rk4_vmap256_us_per_traj": (None, "µs", "lower"),
     "multibody_rk4_single_us": (None, "µs", "lower"),
     "multibody_rk4_batch256_us_per_traj": (None, "µs", "lower"),
     "mujoco_rk4_single_us": (None, "µs", "lower"),

@@ -387,7 +387,7 @@ def test_map_lanes_keeps_order_raises_and_drops_what_did_not_start():
     import threading
     import time
 
-    from tandemarm.sim.closed_loop import map_lanes
+    from tandemarm.xla import map_lanes
 
     seen = []
     assert map_lanes(lambda i: i * i, range(7), threads=3) == [i * i for i in range(7)]

@@ -201,3 +201,31 @@ def test_rk4_step_is_the_classical_tableau_with_one_traced_evaluation():
     got = jax.jit(lambda z: rk4_step(f, z, u, h))(x)
     assert len(traces) == 1
     np.testing.assert_allclose(np.asarray(got), np.asarray(ref), rtol=0, atol=1e-15)
+
+
+def test_simulate_batch_is_simulate_run_by_run():
+    """Each run of a batch is simulate's, bit for bit, on one thread or two; a diverging run
+    raises with its index; shapes that do not match are refused."""
+    from tandemarm.sim.integrate import simulate_batch
+
+    env = Env.calm(0.1)
+    rng = np.random.default_rng(5)
+    us = np.stack([_inputs() + 0.01 * rng.standard_normal((N_STEPS, 7)) for _ in range(3)])
+    x0 = np.stack([_x0()] * 3)
+    x0[1, 6] = 0.2  # the second run starts moving forward
+    ref = [np.asarray(simulate(P, x0[i], us[i], env, DT)) for i in range(3)]
+    for threads in (1, 2):
+        got = simulate_batch(P, x0, us, env, DT, threads=threads)
+        assert got.shape == (3, N_STEPS + 1, 18)
+        for i in range(3):
+            np.testing.assert_array_equal(got[i], ref[i])
+    bad = us.copy()
+    bad[2, 11, 3] = np.nan
+    with pytest.raises(SimulationDiverged, match="run 2") as info:
+        simulate_batch(P, x0, bad, env, DT)
+    assert info.value.run == 2 and info.value.time == pytest.approx(11 * DT, abs=1e-15)
+    with pytest.raises(ValueError, match="same B"):
+        simulate_batch(P, x0[:2], us, env, DT)
+    x0[0, 0] = np.nan
+    with pytest.raises(ValueError, match="not finite"):
+        simulate_batch(P, x0, us, env, DT)

@@ -29,6 +29,7 @@ The option must be in ``XLA_FLAGS`` before JAX creates its CPU backend, so it is
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import functools
 import hashlib
@@ -37,15 +38,16 @@ import os
 import re
 import sys
 import types
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 import jax
 import numpy as np
 
 __all__ = ["PROGRAMS_SWITCH", "SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "THREADS_ENV", "NotKeyable",
            "cache_dir", "cached_program", "configure", "enable_compilation_cache",
-           "exported", "fence", "fence_tree", "fingerprint", "in_effect", "program",
+           "exported", "fence", "fence_tree", "fingerprint", "in_effect", "map_lanes", "program",
            "program_dir", "program_key", "programs_enabled",
            "small_loop_bytes", "source_digest", "threads"]
 
@@ -133,6 +135,29 @@ def threads(environ: dict | None = None) -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
         return max(1, os.cpu_count() or 1)
+
+
+_default_threads = threads  # map_lanes' keyword hides the function's name
+
+
+def map_lanes(fn: Callable[[Any], Any], items: Iterable[Any], threads: int | None = None
+              ) -> list[Any]:
+    """``[fn(item) for item in items]``, ``threads`` at once (default :func:`threads`; one:
+    in this thread), in the items' order; an exception of ``fn`` (or Ctrl-C) is raised here
+    once the lanes running finish, the items not started dropped. The lanes of a batch
+    (``sim.closed_loop.Loop.run``, a campaign's batch, ``sim.integrate.simulate_batch``): a
+    loop compiled as one function runs on the thread that calls it, and releases the
+    interpreter while it runs."""
+    items = list(items)
+    n = min(len(items), _default_threads() if threads is None else int(threads))
+    if n <= 1:
+        return [fn(i) for i in items]
+    pool = concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="tandemarm-lane")
+    try:
+        futs = [pool.submit(fn, i) for i in items]
+        return [f.result() for f in futs]
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 #: Seconds of compilation above which a program goes to the persistent cache.

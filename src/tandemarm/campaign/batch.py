@@ -44,11 +44,12 @@ from typing import Any
 import jax
 import numpy as np
 
+from tandemarm import xla
 from tandemarm.campaign.schema import draw_column
 from tandemarm.campaign.spec import Campaign, RunDraw
 from tandemarm.params import ParameterError, Params
 from tandemarm.sim import metrics as met
-from tandemarm.sim.closed_loop import map_lanes, stack_params
+from tandemarm.sim.closed_loop import stack_params
 from tandemarm.sim.controllers import controller as registered
 from tandemarm.sim.envelope import first_nonfinite
 from tandemarm.sim.scenarios import (
@@ -302,8 +303,8 @@ def _flown(res, params: Params, lane: int) -> dict[str, np.ndarray]:
 
 def _fly_in_lanes(campaign, controller, design, indices, ts, kept, loop, bp, keep, threads):
     """Each run prepared, flown (the single run's program, each of its mission's runs) and
-    made a row in one lane, ``threads`` lanes at once (``map_lanes``): one lane's Python
-    (mission, trim, metrics) runs while the others fly, and no run is padded or filled."""
+    made a row in one lane, ``threads`` lanes at once (:func:`tandemarm.xla.map_lanes`): one
+    lane's Python (mission, trim, metrics) runs while the others fly; nothing is padded."""
     digest = campaign.digest
 
     def one(i: int):
@@ -313,7 +314,7 @@ def _fly_in_lanes(campaign, controller, design, indices, ts, kept, loop, bp, kee
             for e in ln.exo]
         return _result(campaign, controller, design, ln, flown, ts, i in keep)
 
-    return map_lanes(one, indices, threads)
+    return xla.map_lanes(one, indices, threads)
 
 
 def _fly_vmapped(campaign, controller, design, indices, batch_size, ts, kept, loop, bp, keep):

@@ -59,10 +59,9 @@ SimulationDiverged` with the time, the run and the last finite state, unless
 
 from __future__ import annotations
 
-import concurrent.futures
 import functools
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -397,7 +396,7 @@ class Loop:
         "Speed"). Each run's result is the single run's, bit for bit, whatever the batch,
         its order or the threads. Returns ``(x, signals, ok)`` stacked along the batch."""
         lane, call = self._lane_call(args, batch_params)
-        outs = map_lanes(lambda i: jax.device_get(call(lane(i))),
+        outs = xla.map_lanes(lambda i: jax.device_get(call(lane(i))),
                          range(int(np.shape(args[2])[0])), threads)
         return jax.tree.map(lambda *a: np.stack(a), *outs)
 
@@ -546,26 +545,6 @@ class Loop:
         if batch_params and not batched:
             raise WiringError("batch_params=True needs batched=True (one vehicle per run of "
                               "a batch)")
-
-
-def map_lanes(fn: Callable[[Any], Any], items: Iterable[Any], threads: int | None = None
-              ) -> list[Any]:
-    """``[fn(item) for item in items]``, ``threads`` at once (default
-    :func:`tandemarm.xla.threads`; one: in this thread), in the items' order; an exception
-    of ``fn`` (or Ctrl-C) is raised here once the lanes running finish, the items not
-    started dropped. The lanes of a batch (:meth:`Loop.run`, a campaign's batch): a closed
-    loop compiled as one function runs on the thread that calls it, and releases the
-    interpreter while it runs."""
-    items = list(items)
-    n = min(len(items), xla.threads() if threads is None else int(threads))
-    if n <= 1:
-        return [fn(i) for i in items]
-    pool = concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="tandemarm-lane")
-    try:
-        futs = [pool.submit(fn, i) for i in items]
-        return [f.result() for f in futs]
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _row(a, i: int):

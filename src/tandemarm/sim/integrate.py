@@ -22,7 +22,7 @@ from tandemarm.model.plant import STATE_NAMES, plant
 from tandemarm.sim.envelope import first_nonfinite
 
 __all__ = ["BAD_STATE", "PLANT_DT", "RK4_A", "RK4_B", "SimulationDiverged", "check_finite",
-           "integrate", "rk4_step", "simulate"]
+           "integrate", "rk4_step", "simulate", "simulate_batch"]
 
 
 PLANT_DT = 0.005
@@ -119,14 +119,8 @@ def _plant_run(params: Any, x0: Array, us: Array, env: Any, dt: float, joint_mod
     return integrate(lambda x, u: plant(params, x, u, env, joint_mode, solver), x0, us, dt)
 
 
-def simulate(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
-             joint_mode: str = "torque", check: bool = True) -> Array:
-    """Open-loop run of the plant from ``x0`` with one input row of ``us`` per step ``dt`` [s].
-
-    Returns the trajectory (n_steps + 1, 18) including ``x0``. Compiled once per shape,
-    ``dt`` and ``joint_mode``; ``params`` and ``env`` are traced. With ``check`` a
-    non-finite state raises :class:`SimulationDiverged` with the time and last finite state.
-    """
+def _checked(x0: Any, us: Any, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`simulate`'s arguments checked: ``(x0, us, dt)`` as float arrays and a float."""
     try:
         dt_f = float(dt)
     except (TypeError, ValueError):
@@ -151,12 +145,69 @@ def simulate(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
         raise ValueError(f"us has shape {usn.shape}: expected (n_steps ≥ 1, n_inputs)")
     # (a non-finite input is not refused here: the run stops there and reports its time and
     # the last good state, SimulationDiverged)
-    x0 = jnp.asarray(x0n)
-    us = jnp.asarray(usn)
+    return x0n, usn, dt_f
+
+
+def _one_solver() -> str:
     # one trajectory's scan is one function where tandemarm's XLA option is in effect: there
     # the fenced block solve is the fastest (multibody.forward_dynamics)
-    solver = ONE_FUNCTION_SOLVER if xla.in_effect() else "gauss-jordan"
-    traj, oks = _plant_run(params, x0, us, env, dt_f, joint_mode, solver)
+    return ONE_FUNCTION_SOLVER if xla.in_effect() else "gauss-jordan"
+
+
+def simulate(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
+             joint_mode: str = "torque", check: bool = True) -> Array:
+    """Open-loop run of the plant from ``x0`` with one input row of ``us`` per step ``dt`` [s].
+
+    Returns the trajectory (n_steps + 1, 18) including ``x0``. Compiled once per shape,
+    ``dt`` and ``joint_mode``; ``params`` and ``env`` are traced. With ``check`` a
+    non-finite state raises :class:`SimulationDiverged` with the time and last finite state.
+    """
+    x0n, usn, dt_f = _checked(x0, us, dt)
+    traj, oks = _plant_run(params, jnp.asarray(x0n), jnp.asarray(usn), env, dt_f, joint_mode,
+                           _one_solver())
     if check:
         check_finite(traj, oks, dt_f, STATE_NAMES)
     return traj
+
+
+def simulate_batch(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
+                   joint_mode: str = "torque", check: bool = True,
+                   threads: int | None = None) -> np.ndarray:
+    """Open-loop runs of the plant, one per row of ``x0`` (B, 18) with its inputs ``us``
+    (B, n_steps, n_inputs), one step ``dt`` [s] per input row; ``params`` and ``env`` shared.
+
+    Returns the trajectories (B, n_steps + 1, 18). Each run is :func:`simulate`'s (the same
+    program, bit for bit), ``threads`` at once (default :func:`tandemarm.xla.threads`): a
+    trajectory compiled as one function uses one core, so the runs share the cores
+    (:func:`tandemarm.xla.map_lanes`). Where tandemarm's XLA option is not in effect the runs
+    are one vmapped program instead. With ``check`` the first run whose state became
+    non-finite raises :class:`SimulationDiverged`, its index as ``.run`` and in the message.
+    """
+    x0n = np.asarray(x0, dtype=float)
+    usn = np.asarray(us, dtype=float)
+    if x0n.ndim != 2 or usn.ndim != 3 or usn.shape[0] != x0n.shape[0] or x0n.shape[0] < 1:
+        raise ValueError(f"x0 has shape {x0n.shape} and us {usn.shape}: expected (B, 18) and "
+                         "(B, n_steps, n_inputs) with the same B ≥ 1")
+    dt_f = _checked(x0n[0], usn[0], dt)[2]
+    for i in range(x0n.shape[0]):  # every run's initial state, as simulate checks it
+        _checked(x0n[i], usn[i], dt_f)
+    if xla.in_effect():
+        def one(i: int):
+            return jax.device_get(_plant_run(params, jnp.asarray(x0n[i]), jnp.asarray(usn[i]),
+                                             env, dt_f, joint_mode, _one_solver()))
+
+        trajs, oks = (np.stack(v) for v in zip(*xla.map_lanes(one, range(len(x0n)), threads),
+                                               strict=True))
+    else:
+        run = jax.vmap(lambda a, b: _plant_run(params, a, b, env, dt_f, joint_mode,
+                                               "gauss-jordan"))
+        trajs, oks = (np.asarray(v) for v in run(jnp.asarray(x0n), jnp.asarray(usn)))
+    if check:
+        for i in range(trajs.shape[0]):
+            try:
+                check_finite(trajs[i], oks[i], dt_f, STATE_NAMES)
+            except SimulationDiverged as err:
+                err.run = i
+                err.args = (f"run {i}: {err.args[0]}",)
+                raise
+    return trajs
