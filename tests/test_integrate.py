@@ -208,17 +208,21 @@ def test_simulate_batch_is_simulate_run_by_run():
     raises with its index; shapes that do not match are refused."""
     from tandemarm.sim.integrate import simulate_batch
 
+    from tandemarm.sim import integrate as integ
+
     env = Env.calm(0.1)
     rng = np.random.default_rng(5)
-    us = np.stack([_inputs() + 0.01 * rng.standard_normal((N_STEPS, 7)) for _ in range(3)])
-    x0 = np.stack([_x0()] * 3)
+    b = integ.LANE_RUNS + 3  # one call of LANE_RUNS runs and three single ones
+    us = np.stack([_inputs() + 0.01 * rng.standard_normal((N_STEPS, 7)) for _ in range(b)])
+    x0 = np.stack([_x0()] * b)
     x0[1, 6] = 0.2  # the second run starts moving forward
-    ref = [np.asarray(simulate(P, x0[i], us[i], env, DT)) for i in range(3)]
+    ref = [np.asarray(simulate(P, x0[i], us[i], env, DT)) for i in range(b)]
     for threads in (1, 2):
         got = simulate_batch(P, x0, us, env, DT, threads=threads)
-        assert got.shape == (3, N_STEPS + 1, 18)
-        for i in range(3):
+        assert got.shape == (b, N_STEPS + 1, 18)
+        for i in range(b):
             np.testing.assert_array_equal(got[i], ref[i])
+    x0, us = x0[:3], us[:3]
     bad = us.copy()
     bad[2, 11, 3] = np.nan
     with pytest.raises(SimulationDiverged, match="run 2") as info:

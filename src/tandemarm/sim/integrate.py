@@ -21,7 +21,8 @@ from tandemarm.model.multibody import ONE_FUNCTION_SOLVER
 from tandemarm.model.plant import STATE_NAMES, plant
 from tandemarm.sim.envelope import first_nonfinite
 
-__all__ = ["BAD_STATE", "PLANT_DT", "RK4_A", "RK4_B", "SimulationDiverged", "check_finite",
+__all__ = ["BAD_STATE", "LANE_RUNS", "PLANT_DT", "RK4_A", "RK4_B", "SimulationDiverged",
+           "check_finite",
            "integrate", "rk4_step", "simulate", "simulate_batch"]
 
 
@@ -119,6 +120,19 @@ def _plant_run(params: Any, x0: Array, us: Array, env: Any, dt: float, joint_mod
     return integrate(lambda x, u: plant(params, x, u, env, joint_mode, solver), x0, us, dt)
 
 
+#: Runs per call of :func:`simulate_batch`'s lanes: :data:`LANE_RUNS` runs one after the other
+#: in one program (``lax.map`` of :func:`simulate`'s scan, the same bits), so a lane's Python
+#: per call (≈ 150 µs) is paid once for them; a batch's remainder runs one by one.
+LANE_RUNS = 8
+
+
+@partial(jax.jit, static_argnames=("dt", "joint_mode", "solver"))
+def _plant_runs(params: Any, x0s: Array, uss: Array, env: Any, dt: float, joint_mode: str,
+                solver: str):
+    return jax.lax.map(lambda a: integrate(
+        lambda x, u: plant(params, x, u, env, joint_mode, solver), a[0], a[1], dt), (x0s, uss))
+
+
 def _checked(x0: Any, us: Any, dt: float) -> tuple[np.ndarray, np.ndarray, float]:
     """:func:`simulate`'s arguments checked: ``(x0, us, dt)`` as float arrays and a float."""
     try:
@@ -177,10 +191,10 @@ def simulate_batch(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
     (B, n_steps, n_inputs), one step ``dt`` [s] per input row; ``params`` and ``env`` shared.
 
     Returns the trajectories (B, n_steps + 1, 18). Each run is :func:`simulate`'s (the same
-    program, bit for bit), ``threads`` at once (default :func:`tandemarm.xla.threads`): a
-    trajectory compiled as one function uses one core, so the runs share the cores
-    (:func:`tandemarm.xla.map_lanes`). Where tandemarm's XLA option is not in effect the runs
-    are one vmapped program instead. With ``check`` the first run whose state became
+    scan, bit for bit), ``threads`` lanes at once (default :func:`tandemarm.xla.threads`), a
+    lane flying :data:`LANE_RUNS` runs per call: a trajectory compiled as one function uses
+    one core, so the lanes share the cores (:func:`tandemarm.xla.map_lanes`). Where
+    tandemarm's XLA option is not in effect the runs are one vmapped program instead. With ``check`` the first run whose state became
     non-finite raises :class:`SimulationDiverged`, its index as ``.run`` and in the message.
     """
     x0n = np.asarray(x0, dtype=float)
@@ -192,12 +206,21 @@ def simulate_batch(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
     for i in range(x0n.shape[0]):  # every run's initial state, as simulate checks it
         _checked(x0n[i], usn[i], dt_f)
     if xla.in_effect():
-        def one(i: int):
-            return jax.device_get(_plant_run(params, jnp.asarray(x0n[i]), jnp.asarray(usn[i]),
-                                             env, dt_f, joint_mode, _one_solver()))
+        b, k = len(x0n), LANE_RUNS
+        groups = [slice(i, i + k) for i in range(0, b - b % k, k)]
+        groups += [slice(i, i + 1) for i in range(b - b % k, b)]
 
-        trajs, oks = (np.stack(v) for v in zip(*xla.map_lanes(one, range(len(x0n)), threads),
-                                               strict=True))
+        def one(g: slice):
+            if g.stop - g.start == 1:
+                t, o = _plant_run(params, jnp.asarray(x0n[g.start]), jnp.asarray(usn[g.start]),
+                                  env, dt_f, joint_mode, _one_solver())
+                return jax.device_get((t[None], o[None]))
+            return jax.device_get(_plant_runs(params, jnp.asarray(x0n[g]), jnp.asarray(usn[g]),
+                                              env, dt_f, joint_mode, _one_solver()))
+
+        parts = xla.map_lanes(one, groups, threads)
+        trajs = np.concatenate([t for t, _ in parts])
+        oks = np.concatenate([o for _, o in parts])
     else:
         run = jax.vmap(lambda a, b: _plant_run(params, a, b, env, dt_f, joint_mode,
                                                "gauss-jordan"))
