@@ -206,9 +206,8 @@ def test_rk4_step_is_the_classical_tableau_with_one_traced_evaluation():
 def test_simulate_batch_is_simulate_run_by_run():
     """Each run of a batch is simulate's, bit for bit, on one thread or two; a diverging run
     raises with its index; shapes that do not match are refused."""
-    from tandemarm.sim.integrate import simulate_batch
-
     from tandemarm.sim import integrate as integ
+    from tandemarm.sim.integrate import simulate_batch
 
     env = Env.calm(0.1)
     rng = np.random.default_rng(5)

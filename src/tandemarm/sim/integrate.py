@@ -194,8 +194,9 @@ def simulate_batch(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
     scan, bit for bit), ``threads`` lanes at once (default :func:`tandemarm.xla.threads`), a
     lane flying :data:`LANE_RUNS` runs per call: a trajectory compiled as one function uses
     one core, so the lanes share the cores (:func:`tandemarm.xla.map_lanes`). Where
-    tandemarm's XLA option is not in effect the runs are one vmapped program instead. With ``check`` the first run whose state became
-    non-finite raises :class:`SimulationDiverged`, its index as ``.run`` and in the message.
+    tandemarm's XLA option is not in effect the runs are one vmapped program instead. With
+    ``check`` the first run whose state became non-finite raises :class:`SimulationDiverged`,
+    its index as ``.run`` and in the message.
     """
     x0n = np.asarray(x0, dtype=float)
     usn = np.asarray(us, dtype=float)
