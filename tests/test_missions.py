@@ -104,8 +104,9 @@ def test_gripper_target_moves_with_the_vehicle(params):
 
 
 def test_random_joint_motion_is_the_chain_stepped_sample_by_sample(params):
-    """Scenario 2's joint references (built vectorised) equal the filter chain stepped one
-    sample at a time from the same random stream, bit for bit; the rates are the angles'
+    """Scenario 2's joint references (built vectorised, the chain's recursion as IIR filters)
+    equal the filter chain stepped one sample at a time from the same random stream, to
+    rounding (1e-13 rad, against references of order 1); the rates are the angles'
     derivatives; the angles stay inside the joint limits less the margin."""
     import math
 
@@ -144,7 +145,7 @@ def test_random_joint_motion_is_the_chain_stepped_sample_by_sample(params):
         ref[k, 3:6] = wd[k] * (g - q0) + w[k] * gd
         ref[k, 6:9] = wdd[k] * (g - q0) + 2 * wd[k] * gd + w[k] * gdd
         x = Phi @ x + Lq @ rng.standard_normal((3, 3))
-    np.testing.assert_array_equal(got, ref)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
     # the rates are the angles' derivatives (after the 3 s ramp-in; central differences,
     # 1.0-1.4e-3 of the largest rate over seeds 0-5; the accelerations carry the chain's
     # noise-driven state, rough at the sample scale, and are checked by the reference above)

@@ -208,10 +208,21 @@ def random_joint_motion(params: Params, n: int, ts: float, seed: int,
     x = np.linalg.cholesky(P + 1e-18 * np.eye(3)) @ rng.standard_normal((3, 3))  # 3 joints
     eta = rng.standard_normal((n, 3, 3))  # the stream of n draws of (3, 3), in order
     drive = Lq @ eta
-    X = np.empty((n, 3, 3))  # the chain's states per sample (state, joint)
-    for k in range(n):
-        X[k] = x
-        x = Phi @ x + drive[k]
+    # the chain's states per sample (state, joint): X[k+1] = Φ X[k] + drive[k]. Φ is lower
+    # triangular (a cascade), so state i is a first-order recursion driven by the states
+    # before it: one IIR filter per state on whole arrays (scipy.signal.lfilter), equal to
+    # the product stepped sample by sample to rounding (tests/test_missions.py), 0.5 ms
+    # where the Python loop took 8-10 ms per 60 s run (a campaign prepares one per run)
+    import scipy.signal  # lazy, as scipy.linalg
+
+    X = np.empty((n, 3, 3))
+    X[0] = x
+    for i in range(3):
+        u = drive[:n - 1, i].copy()
+        for j in range(i):
+            u += Phi[i, j] * X[:n - 1, j]
+        a = Phi[i, i]
+        X[1:, i] = scipy.signal.lfilter([1.0], [1.0, -a], u, axis=0, zi=(a * x[i])[None, :])[0]
     s = X[:, 2] * scale
     sd = (A @ X)[:, 2] * scale  # ṡ = (x2 − x3)/τ, exact (no noise in the x3 row)
     sdd = ((A @ A) @ X)[:, 2] * scale  # s̈ (the noise enters x1 only)
