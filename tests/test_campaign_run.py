@@ -118,6 +118,33 @@ def test_local_cluster_gives_identical_rows(spec, reference, tmp_path):
     _same(_rows(tmp_path / "c"), reference[1])
 
 
+def test_a_vmapped_batch_gives_the_same_rows_to_rounding(spec, reference, tmp_path,
+                                                        monkeypatch):
+    """Where a single run is not one function (tandemarm's XLA option off) a batch is one
+    vmapped program, padded to the batch size; its rows are the lanes' to rounding, the
+    diverged runs still rows."""
+    import jax
+
+    from tandemarm.sim.closed_loop import Loop
+
+    monkeypatch.setattr(Loop, "one_function", lambda self: False)
+    monkeypatch.setenv("TANDEMARM_PROGRAM_CACHE", "0")  # the patched method is not in the key
+    jax.clear_caches()
+    try:
+        res = run_campaign(load_campaign(spec), tmp_path / "v", workers=0,
+                           batch_size=BATCH + 1)
+    finally:  # the loops traced with the other solver must not serve the later tests
+        jax.clear_caches()
+    assert res.complete and res.flown == 6
+    rows = _rows(tmp_path / "v")
+    assert [r["index"] for r in rows] == list(range(6))
+    for r, s in zip(rows, reference[1], strict=True):
+        assert r["diverged"] == s["diverged"] and r["lost"] == s["lost"]
+        if not s["diverged"]:
+            for k in ("ee_max_m", "ee_rms_m", "rmse_x_m", "rmse_y_m", "rmse_z_m"):
+                assert r[k] == pytest.approx(s[k], rel=1e-9), (r["index"], k)
+
+
 def _wait_for(path: Path, proc: subprocess.Popen, timeout: float) -> None:
     t0 = time.monotonic()
     while not path.exists():

@@ -290,15 +290,11 @@ def _result(campaign: Campaign, controller: str, design, ln: _Lane,
     return row, rec, sc.duration
 
 
-def _flown(res, params: Params, lane: int) -> dict[str, np.ndarray]:
-    """Lane ``lane`` of a :class:`~tandemarm.sim.closed_loop.LoopResult` (batched, or a
-    single run for lane None) with its gripper path in the earth frame."""
-    one = lane is None
-    x = res.x if one else res.x[lane]
-    ee = np.asarray(met.gripper_world(params, x[:res.t.shape[0]]))
-    tr = {"t": res.t, "x": x, "ok": res.ok if one else res.ok[lane], "ee": ee}
-    tr.update({k: v if one else v[lane] for k, v in res.signals.items()})
-    return tr
+def _flown(res, params: Params) -> dict[str, np.ndarray]:
+    """A single run's :class:`~tandemarm.sim.closed_loop.LoopResult` as a flown record, with
+    its gripper path in the earth frame."""
+    ee = np.asarray(met.gripper_world(params, res.x[:res.t.shape[0]]))
+    return {"t": res.t, "x": res.x, "ok": res.ok, "ee": ee, **res.signals}
 
 
 def _fly_in_lanes(campaign, controller, design, indices, ts, kept, loop, bp, keep, threads):
@@ -310,7 +306,7 @@ def _fly_in_lanes(campaign, controller, design, indices, ts, kept, loop, bp, kee
     def one(i: int):
         ln = _prepared(campaign, digest, design, i, ts, kept)
         flown = [] if ln.error else [
-            _flown(loop.run(ln.params, bp, ln.x0, e, check=False), ln.params, None)
+            _flown(loop.run(ln.params, bp, ln.x0, e, check=False), ln.params)
             for e in ln.exo]
         return _result(campaign, controller, design, ln, flown, ts, i in keep)
 
