@@ -171,3 +171,15 @@ def test_a_vehicle_that_cannot_hover_within_its_limits_is_refused_before_the_wor
     assert not (out / "scenarios").exists() and not list(tmp_path.glob("out/*.json"))
     assert main(["trim", "--config", str(cfg), "--json"]) == 0  # reported, not refused
 
+
+
+def test_a_bad_thread_count_is_refused_before_the_work(capsys, monkeypatch, tmp_path):
+    """TANDEMARM_THREADS (runs of a batch flown at once) is checked before any design or
+    compilation: one line naming it and the allowed range, exit status 2."""
+    monkeypatch.setenv("TANDEMARM_THREADS", "0")
+    code = main(["scenario", "1", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "TANDEMARM_THREADS='0'" in err and "1 … 1024" in err, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()

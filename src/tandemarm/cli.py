@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tandemarm import stages, status
+from tandemarm import stages, status, xla
 from tandemarm.control.arm import UnreachableError
 from tandemarm.control.wbc import design_wbc, gains_with
 from tandemarm.files import dumps
@@ -474,6 +474,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     enable_compilation_cache()
     try:
+        xla.threads()  # a bad TANDEMARM_THREADS fails here, before any design or compilation
         return args.fn(args)
     except BrokenPipeError:  # the reader stopped reading (`tandemarm trim --json | head`)
         devnull = os.open(os.devnull, os.O_WRONLY)

@@ -364,7 +364,9 @@ class Loop:
     def _lane(args: tuple, i: int, batch_params: bool) -> tuple:
         """Run ``i``'s arguments of a batch's ``(params, bparams, x0, exo)`` (NumPy)."""
         params, bparams, x0, exo = args
-        take = functools.partial(_row, i=i)
+
+        def take(a):
+            return a[i]
         return (jax.tree.map(take, params) if batch_params else params,
                 jax.tree.map(take, bparams), x0[i], {k: v[i] for k, v in exo.items()})
 
@@ -397,7 +399,7 @@ class Loop:
         its order or the threads. Returns ``(x, signals, ok)`` stacked along the batch."""
         lane, call = self._lane_call(args, batch_params)
         outs = xla.map_lanes(lambda i: jax.device_get(call(lane(i))),
-                         range(int(np.shape(args[2])[0])), threads)
+                             range(int(np.shape(args[2])[0])), threads)
         return jax.tree.map(lambda *a: np.stack(a), *outs)
 
     def _inputs(self, x0, exo: Mapping[str, Any], batched: bool):
@@ -545,10 +547,6 @@ class Loop:
         if batch_params and not batched:
             raise WiringError("batch_params=True needs batched=True (one vehicle per run of "
                               "a batch)")
-
-
-def _row(a, i: int):
-    return a[i]
 
 
 def _with_batch(info, b: int):
