@@ -270,13 +270,18 @@ def test_momentum_and_blade_element_agree(params, model):
                                rtol=1e-12, atol=1e-13)
 
 
-def test_inflow_against_deflection_law(params):
+@pytest.mark.parametrize("trig_free", [False, True])
+def test_inflow_against_deflection_law(params, trig_free):
     rng = np.random.default_rng(7)
     V = rng.normal(size=(400, 3)) * 5
     V[:5] = [[0, 0, -3], [0, 0, 3], [4, 0, 0], [0, -4, 0], [0, 0, 0]]
     # below STILL_AIR edgewise: still air, climb and descent (a CI run found the first)
     V[5:8] = [[0, 1e-10, 0], [1e-10, 0, -3], [0, -1e-10, 3]]
-    fl = jax.jit(jax.vmap(lambda v: inflow(params, v)))(V)
+    # nearly axial (δ = π/2 − α a few 1e-8: the ratios δ/sin δ and sin ε/ε near 1) and
+    # nearly edgewise on either side (α ≈ 0: the branch between the two deflection laws)
+    V[8:14] = [[2e-7, 0, -5], [0, 3e-7, 5], [4, 0, -1e-12], [0, 4, 1e-12], [3, 0, 0],
+               [1e-8, 1e-8, -1e-8]]
+    fl = jax.jit(jax.vmap(lambda v: inflow(params, v, trig_free)))(V)
     a0, Vax_t, Vh_t, eu, ev = ref_inflow(params, V)
     np.testing.assert_allclose(np.asarray(fl.V_ax), a0, rtol=0, atol=0)
     np.testing.assert_allclose(np.asarray(fl.V_ax_t), Vax_t, rtol=1e-12, atol=1e-12)
@@ -290,6 +295,40 @@ def test_inflow_against_deflection_law(params):
     np.testing.assert_allclose(np.asarray(fl.V_ax_t[2]), 4 * math.sin(kt * math.pi / 2),
                                rtol=1e-14)
     np.testing.assert_allclose(np.asarray(fl.kappa[2]), math.cos(kt * math.pi / 2), rtol=1e-14)
+
+
+def test_inflow_trig_free_form_is_the_written_one(params):
+    """The trig-free deflection law (one atan2, one sin/cos pair) is the written one (five
+    trig calls) to rounding, on the same states as above and 2,000 random ones at every
+    scale from 1e-8 to 30 m/s."""
+    rng = np.random.default_rng(11)
+    V = rng.normal(size=(2000, 3)) * 10.0 ** rng.uniform(-8, 1.5, size=(2000, 1))
+    V[:8] = [[0, 0, -3], [0, 0, 3], [4, 0, 0], [0, 0, 0], [0, 1e-10, 0], [1e-10, 0, -3],
+             [2e-7, 0, -5], [4, 0, 1e-12]]
+    a, b = (jax.jit(jax.vmap(lambda v, tf=tf: inflow(params, v, tf)))(V) for tf in (False, True))
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(np.asarray(y), np.asarray(x), rtol=1e-13, atol=1e-15)
+
+
+@pytest.mark.parametrize("trig_free", [False, True])
+@pytest.mark.parametrize("V", [[0, 0, 0], [0, 0, -3], [0, 0, 3], [2e-7, 0, -5], [4, 0, 0],
+                               [1e-10, 0, 0], [3, -1, 2]])
+def test_inflow_derivatives_finite(params, V, trig_free):
+    """Forward and reverse derivatives of the inflow are finite at its special points, in
+    both forms: still air, pure axial climb and descent (δ = 0 or π, ε = 0: the ratios
+    sin ε/ε and δ/sin δ at their limit 1), nearly axial, edgewise, and below STILL_AIR
+    edgewise (issue 14); and the two modes agree."""
+    V = jnp.asarray(V, dtype=float)
+
+    def f(v):
+        fl = inflow(params, v, trig_free)
+        return jnp.stack([fl.V_ax_t, fl.u_t, fl.v_t, fl.Vh_t2, fl.kappa])
+
+    fwd, rev = np.asarray(jax.jacfwd(f)(V)), np.asarray(jax.jacrev(f)(V))
+    assert np.all(np.isfinite(fwd)) and np.all(np.isfinite(rev))
+    # one linear map; entries are O(0.1–1), and nearly axial a 1e-9 entry is a difference
+    # of two 4e-8 ratios, rounded differently by the two modes
+    np.testing.assert_allclose(fwd, rev, rtol=1e-12, atol=1e-9)
 
 
 # ------------------------------------------------------------------------------------------

@@ -164,3 +164,37 @@ def test_fence_tree_hands_back_the_same_tree_and_derivative():
         np.testing.assert_array_equal(got, jnp.broadcast_to(want, (2,)))
     J = jax.jacfwd(lambda x: xla.fence_tree((x[0], x[1] * x[2]))[1])(jnp.array([1.0, 2.0, 3.0]))
     np.testing.assert_array_equal(J, [0.0, 3.0, 2.0])
+
+
+def test_one_function_plant_is_the_written_one():
+    """The plant as a loop compiled as one function evaluates it (the fenced block solve and
+    the trig-free lip deflection, vane angle and Euler rates) is the written plant (Gauss-
+    Jordan, libm's trig of every angle) to rounding, at random states in flight (wind, tilt,
+    arm motion, rotor speeds around hover) and at the hover trim, with its aerodynamics."""
+    from tandemarm.model.plant import Env, aero_wrench, plant_actuated
+    from tandemarm.trim import hover_trim
+
+    tr = hover_trim(P)
+    rng = np.random.default_rng(3)
+    n = 41
+    x = np.tile(np.asarray(tr.x, float), (n, 1))
+    x[1:, 3:6] += rng.normal(0, 0.3, (n - 1, 3))
+    x[1:, 6:12] += rng.normal(0, 3.0, (n - 1, 6)) * 10.0 ** rng.uniform(-9, 0, (n - 1, 1))
+    x[1:, 12:15] += rng.normal(0, 0.5, (n - 1, 3))
+    x[1:, 15:18] += rng.normal(0, 1.0, (n - 1, 3))
+    live = (np.arange(n) > 0)[:, None]  # row 0: the hover trim itself
+    om = np.asarray(tr.omega) * (1 + 0.1 * rng.standard_normal((n, 4)) * live)
+    de = rng.normal(0, 0.2, (n, 2)) * live
+    wind = rng.normal(0, 4, (n, 3)) * live
+    uj = rng.normal(0, 0.5, (n, 3))
+
+    def both(x, om, de, wind, uj):
+        env = Env(wind, jnp.asarray(0.1))
+        return (plant_actuated(P, x, om, de, uj, env)[0],
+                plant_actuated(P, x, om, de, uj, env, solver=mb.ONE_FUNCTION_SOLVER)[0],
+                aero_wrench(P, x, om, de, env), aero_wrench(P, x, om, de, env, trig_free=True))
+
+    ref, one, a0, a1 = jax.jit(jax.vmap(both))(*(jnp.asarray(v) for v in (x, om, de, wind, uj)))
+    np.testing.assert_allclose(one, ref, rtol=1e-11, atol=1e-12)
+    for u, v in zip(a0, a1, strict=True):
+        np.testing.assert_allclose(np.asarray(v), np.asarray(u), rtol=1e-12, atol=1e-12)

@@ -213,3 +213,20 @@ def test_vane_force_jacobian_finite_in_flow(params):
 def test_vane_force_jacobian_at_zero_exit_flow(params):
     J = np.asarray(jax.jacfwd(lambda x: vane_force(params, 0.1, x[0], x[1]))(jnp.zeros(2)))
     assert np.all(np.isfinite(J))
+
+
+def test_vane_force_trig_free_form_is_the_written_one(params):
+    """cos α_e, sin α_e as w/√(v² + w²), v/√(v² + w²) (the loops compiled as one function)
+    give the written form's force (libm's cos and sin of α_e = atan2(v, w)) to rounding,
+    over exit flows of every direction and scale and with no flow at all."""
+    rng = np.random.default_rng(5)
+    n = 500
+    v = rng.normal(0, 10, n) * 10.0 ** rng.uniform(-6, 0, n)
+    w = rng.normal(10, 10, n)
+    v[:3], w[:3] = [0.0, 0.0, 3.0], [0.0, 12.0, 0.0]
+    d = rng.normal(0, 0.3, n)
+    f = jax.jit(jax.vmap(lambda d, v, w: (vane_force(params, d, v, w),
+                                          vane_force(params, d, v, w, trig_free=True))))
+    a, b = f(jnp.asarray(d), jnp.asarray(v), jnp.asarray(w))
+    np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-12, atol=1e-12)
+    assert np.all(np.asarray(b)[0] == 0.0)  # no flow, no force

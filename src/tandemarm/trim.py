@@ -84,16 +84,29 @@ def _hover_thrust(params: Params, omega):
     return ducted_fan(params, omega, omega, jnp.zeros(3)).T
 
 
-def _seed_speed(params: Params, weight: float) -> float:
-    """Rotor speed [rad/s] at which two ducts in hover carry ``weight`` [N] (bisection)."""
-    lo, hi = 1.0, float(params.mixer.omega_max) * 2
-    for _ in range(60):
+SEED_BISECTIONS = 60
+"""Bisection steps of the hover rotor-speed seed (:func:`_seed_speed`): from [1, 2 Ω_max] to the
+last bit of Ω (the bracket reaches one ulp after ≈ 44 steps)."""
+
+
+@jax.jit
+def _seed_speed_jit(params: Params, weight):
+    def step(_, bracket):
+        lo, hi = bracket
         mid = 0.5 * (lo + hi)
-        if 2 * float(_hover_thrust(params, mid)) < weight:
-            lo = mid
-        else:
-            hi = mid
+        low = 2 * ducted_fan(params, mid, mid, jnp.zeros(3)).T < weight
+        return jnp.where(low, mid, lo), jnp.where(low, hi, mid)
+
+    top = 2.0 * jnp.asarray(params.mixer.omega_max, dtype=float)
+    lo, hi = jax.lax.fori_loop(0, SEED_BISECTIONS, step, (jnp.ones_like(top), top))
     return 0.5 * (lo + hi)
+
+
+def _seed_speed(params: Params, weight: float) -> float:
+    """Rotor speed [rad/s] at which two ducts in hover carry ``weight`` [N]: bisection on
+    [1, 2 Ω_max] rad/s, :data:`SEED_BISECTIONS` steps in one compiled call (a campaign trims
+    every sampled vehicle: 60 calls from Python cost 1.8 ms a trim)."""
+    return float(_seed_speed_jit(params, jnp.asarray(weight, dtype=float)))
 
 
 def _limits(params: Params, omega: np.ndarray, delta: np.ndarray, tau: np.ndarray

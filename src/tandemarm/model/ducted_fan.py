@@ -101,18 +101,8 @@ def _safe_norm2(x: Array, y: Array) -> Array:
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, s, 1.0)), 0.0)
 
 
-def inflow(params: Params, V_a: Array) -> Inflow:
-    """Free stream and lip deflection, eqs (4)–(7) and (9).
-
-    Parameters
-    ----------
-    V_a : (3,) velocity of the duct centre relative to the air, body axes [m/s] (eq. 4).
-    """
-    k_t = params.duct.k_t
-    u_a, v_a, w_a = V_a[0], V_a[1], V_a[2]
-    V_ax = -w_a
-    V_h = _safe_norm2(u_a, v_a)
-    moving = (V_h > 0.0) | (jnp.abs(V_ax) > STILL_AIR)
+def _deflection_trig(k_t, V_ax, V_h, moving):
+    """(κ = cos α_t / cos α, V_ax,t = |V0| sin α_t) of eqs (5)–(7) with libm's trig of α."""
     alpha = jnp.where(moving, jnp.arctan2(jnp.where(moving, V_ax, 1.0),
                                           jnp.where(moving, V_h, 0.0)), math.pi / 2)
     c = jnp.where(alpha >= 0.0, 1.0, jnp.cos(alpha) ** 2)
@@ -126,7 +116,51 @@ def inflow(params: Params, V_a: Array) -> Inflow:
     G = jnp.where(alpha >= 0.0, k_t * sinc_eps * delta_sin,
                   k_t * delta * jnp.cos(alpha) * sinc_eps)
     kappa = jnp.cos(eps) - jnp.sin(alpha) * G  # cos α_t / cos α
-    V_ax_t = V_ax * jnp.cos(eps) + V_h * jnp.sin(eps)  # |V0| sin α_t
+    return kappa, V_ax * jnp.cos(eps) + V_h * jnp.sin(eps)
+
+
+def _deflection_trig_free(k_t, V_ax, V_h, moving):
+    """:func:`_deflection_trig` with one atan2 and one sin/cos pair: δ = π/2 − α as
+    atan2(V_h, V_ax) (V_h ≥ 0), cos α = V_h/|V|, sin α = V_ax/|V|, sin δ = cos α and sin ε/ε
+    from sin ε. The same values to rounding (tests/test_ducted_fan.py); the denominators and
+    the radicand made safe where a branch is not taken, so that forward and reverse
+    derivatives stay finite at still air and along the axis, as the form above's."""
+    delta = jnp.where(moving, jnp.arctan2(jnp.where(moving, V_h, 0.0),
+                                          jnp.where(moving, V_ax, 1.0)), 0.0)
+    V_n = jnp.sqrt(jnp.where(moving, V_h * V_h + V_ax * V_ax, 1.0))
+    cos_a = jnp.where(moving, V_h / V_n, 0.0)
+    sin_a = jnp.where(moving, V_ax / V_n, 1.0)
+    axial = math.pi / 2 - delta >= 0.0  # α ≥ 0
+    eps = k_t * delta * jnp.where(axial, 1.0, cos_a**2)
+    sin_e, cos_e = jnp.sin(eps), jnp.cos(eps)
+    e_zero = eps == 0.0
+    sinc_eps = jnp.where(e_zero, 1.0, sin_e / jnp.where(e_zero, 1.0, eps))
+    d_zero = ~axial | (delta == 0.0)
+    delta_sin = jnp.where(d_zero, jnp.where(axial, 1.0, 0.0),
+                          delta / jnp.where(d_zero, 1.0, cos_a))
+    G = jnp.where(axial, k_t * sinc_eps * delta_sin, k_t * delta * cos_a * sinc_eps)
+    return cos_e - sin_a * G, V_ax * cos_e + V_h * sin_e
+
+
+def inflow(params: Params, V_a: Array, trig_free: bool = False) -> Inflow:
+    """Free stream and lip deflection, eqs (4)–(7) and (9).
+
+    Parameters
+    ----------
+    V_a : (3,) velocity of the duct centre relative to the air, body axes [m/s] (eq. 4).
+    trig_free : static. The deflection law with one atan2 and one sin/cos pair instead of
+        five trig calls (:func:`_deflection_trig_free`; the same values to rounding). Used
+        by the loops compiled as one function (the plant with a fenced solver,
+        :func:`tandemarm.model.plant.plant`), where libm's trig is a third of the plant's
+        time; elsewhere the form as written, so that the hover Jacobian, and with it the
+        controller designs, stay bit for bit what they were (docs/simulation.md, "Speed").
+    """
+    u_a, v_a, w_a = V_a[0], V_a[1], V_a[2]
+    V_ax = -w_a
+    V_h = _safe_norm2(u_a, v_a)
+    moving = (V_h > 0.0) | (jnp.abs(V_ax) > STILL_AIR)
+    law = _deflection_trig_free if trig_free else _deflection_trig
+    kappa, V_ax_t = law(params.duct.k_t, V_ax, V_h, moving)
     # materialised (the same values): XLA:CPU otherwise copies the deflection law's trig
     # into each of the solve's consumers; 7–8 % off the plant step, single and batched
     # (docs/simulation.md, "Speed")
@@ -179,7 +213,8 @@ def blade_element(params: Params, omega: Array, W: Array, u_t: Array, v_t: Array
     return T, Q, L, M
 
 
-def ducted_fan(params: Params, omega_upper: Array, omega_lower: Array, V_a: Array) -> DuctState:
+def ducted_fan(params: Params, omega_upper: Array, omega_lower: Array, V_a: Array,
+               trig_free: bool = False) -> DuctState:
     """Force and moment of one ducted coaxial fan, eqs (4)–(12).
 
     Parameters
@@ -187,12 +222,13 @@ def ducted_fan(params: Params, omega_upper: Array, omega_lower: Array, V_a: Arra
     omega_upper, omega_lower : rotor speeds [rad/s].
     V_a : (3,) velocity of the duct centre relative to the air in body axes [m/s]
         (v_b + ω_b × p_cd − R_bᵀ v_w, eq. 4).
+    trig_free : static, the form of the lip deflection (:func:`inflow`).
     """
     rho = params.env.rho
     S = params.duct.disc_area
     R = params.duct.radius
     kd = params.duct.k_duct
-    fl = inflow(params, V_a)
+    fl = inflow(params, V_a, trig_free)
     a0 = fl.V_ax
 
     def bem_thrust_coeffs(omega: Array) -> tuple[Array, Array]:

@@ -100,10 +100,13 @@ def mixer(params: Params, ub: Array) -> tuple[Array, Array]:
     return omega, jnp.stack([d, d])
 
 
-def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) -> Aero:
+def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env,
+                trig_free: bool = False) -> Aero:
     """Ducted fans (4–12), vanes (13–15), fuselage drag and rotor gyroscopic moment.
 
     Returns the force and moment about the vehicle CG in body axes, gravity excluded.
+    ``trig_free`` (static): the lip deflection and the vanes' exit-flow angle with fewer
+    libm calls, the same values to rounding (:func:`tandemarm.model.ducted_fan.inflow`).
 
     Rotor speeds below zero are taken as zero: a fixed-pitch rotor on a one-way speed
     controller does not reverse, a negative command stops it (the momentum model would give a
@@ -130,9 +133,9 @@ def aero_wrench(params: Params, x: Array, omega: Array, delta: Array, env: Env) 
     v_h = jnp.sqrt(weight / (4.0 * params.env.rho * params.duct.disc_area))
 
     def one_duct(ou, ol, va, vv, d, rd, rv):
-        st = ducted_fan(params, ou, ol, va)
+        st = ducted_fan(params, ou, ol, va, trig_free)
         # vanes in the exit flow: axial W_e, lateral air velocity of the deflected stream
-        Fv = vane_force(params, d, -st.kappa * vv[1], st.We)
+        Fv = vane_force(params, d, -st.kappa * vv[1], st.We, trig_free)
         Fk = st.force + Fv
         # thrust acts at the duct centre, the momentum (ram) drag at the inlet lip
         F_ram = st.force.at[2].set(0.0)
@@ -176,7 +179,9 @@ def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj:
     g_b = R.T @ jnp.array([0.0, 0.0, params.env.g])
     q = x[12:15]
     nu = jnp.concatenate([x[6:12], x[15:18]])
-    aero = aero_wrench(params, x, omega, delta, env)
+    # a fenced solver means a loop compiled as one function: there the trig-free forms too
+    trig_free = solver.endswith("-fenced")
+    aero = aero_wrench(params, x, omega, delta, env, trig_free)
     W_b = aero.wrench
     tau_ext = None
     if env.f_ee is not None:  # a force on the gripper: generalised force Jᵀ f (body frame)
@@ -198,7 +203,7 @@ def _dynamics_actuated(params: Params, x: Array, omega: Array, delta: Array, uj:
         if tau_ext is not None:  # the servos also hold the external force
             tau = tau - tau_ext
     pdot = R @ x[6:9]
-    Phidot = euler_rate_matrix(phi, theta) @ x[9:12]
+    Phidot = euler_rate_matrix(phi, theta, trig_free) @ x[9:12]
     xdot = jnp.concatenate([pdot, Phidot, nudot[0:6], x[15:18], nudot[6:9]])
     return xdot, aero, tau
 
@@ -212,6 +217,9 @@ def plant(params: Params, x: Array, u: Array, env: Env, joint_mode: str = "torqu
     :func:`tandemarm.model.multibody.forward_dynamics`, all exact; the default is the
     fastest kernel by kernel (``vmap``, ``jacfwd``), ``"blocks-fenced"`` inside a
     loop that XLA:CPU compiles as one function (:func:`tandemarm.sim.integrate.simulate`).
+    A fenced solver (``"…-fenced"``) also takes the trig-free forms of the lip deflection,
+    the vanes' exit-flow angle and the Euler rates (``aero_wrench``'s ``trig_free``; the
+    same values to rounding): in such a loop libm's trig is a third of the plant's time.
     """
     return _dynamics(params, x, u, env, joint_mode, solver)[0]
 

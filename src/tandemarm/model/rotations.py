@@ -44,9 +44,15 @@ def euler_to_rotation(phi: Array, theta: Array, psi: Array) -> Array:
     ])
 
 
-def euler_rate_matrix(phi: Array, theta: Array) -> Array:
-    """W(φ, θ) with Φ̇ = W ω_b (the inverse of Q_b of eq. 1); singular at θ = ±90°."""
+def euler_rate_matrix(phi: Array, theta: Array, trig_free: bool = False) -> Array:
+    """W(φ, θ) with Φ̇ = W ω_b (the inverse of Q_b of eq. 1); singular at θ = ±90°.
+
+    ``trig_free`` (static): tan θ as sin θ / cos θ, from the sin and cos that R_b also uses
+    (no libm tan call; the same to rounding), for the loops compiled as one function
+    (:func:`tandemarm.model.ducted_fan.inflow`).
+    """
     cf, sf = jnp.cos(phi), jnp.sin(phi)
-    ct, tt = jnp.cos(theta), jnp.tan(theta)
+    ct = jnp.cos(theta)
+    tt = jnp.sin(theta) / ct if trig_free else jnp.tan(theta)
     o, i = jnp.zeros_like(phi), jnp.ones_like(phi)
     return jnp.array([[i, sf * tt, cf * tt], [o, cf, -sf], [o, sf / ct, cf / ct]])

@@ -37,7 +37,8 @@ def vane_polar(params: Params, alpha: Array) -> tuple[Array, Array]:
     return w * cl_lin + (1 - w) * cl_fp, w * cd_lin + (1 - w) * cd_fp
 
 
-def vane_force(params: Params, delta: Array, v_exit: Array, w_exit: Array) -> Array:
+def vane_force(params: Params, delta: Array, v_exit: Array, w_exit: Array,
+               trig_free: bool = False) -> Array:
     """Force of one duct's vane set in body axes, eqs (13)–(15) [N].
 
     Parameters
@@ -46,6 +47,9 @@ def vane_force(params: Params, delta: Array, v_exit: Array, w_exit: Array) -> Ar
     v_exit : lateral (y_b) component of the air velocity relative to the vehicle at the duct
         exit [m/s].
     w_exit : axial (z_b, downward) component of the exit flow [m/s].
+    trig_free : static. cos α_e and sin α_e as w/√(v² + w²) and v/√(v² + w²) (1 and 0
+        without flow) instead of libm's cos and sin of α_e: the same values to rounding, for
+        the loops compiled as one function (:func:`tandemarm.model.ducted_fan.inflow`).
     """
     rho = params.env.rho
     q2 = v_exit**2 + w_exit**2
@@ -57,5 +61,10 @@ def vane_force(params: Params, delta: Array, v_exit: Array, w_exit: Array) -> Ar
     L = 0.5 * rho * q2 * params.vane.area * cl  # eq. (14)
     D = 0.5 * rho * q2 * params.vane.area * cd
     n = params.vane.count
-    ce, se = jnp.cos(alpha_e), jnp.sin(alpha_e)
+    if trig_free:
+        q = jnp.sqrt(jnp.where(flowing, q2, 1.0))
+        ce = jnp.where(flowing, w_exit / q, 1.0)
+        se = jnp.where(flowing, v_exit / q, 0.0)
+    else:
+        ce, se = jnp.cos(alpha_e), jnp.sin(alpha_e)
     return jnp.stack([jnp.zeros_like(L), n * (L * ce + D * se), n * (-L * se + D * ce)])  # (15)
