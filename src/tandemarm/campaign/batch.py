@@ -19,8 +19,9 @@ its nominal design, as a real one would: the plant is what is uncertain.
 * Every run of the batch is one lane of :meth:`tandemarm.sim.closed_loop.Loop.run` with
   ``batch_params=True``: the parameters are traced, so one compilation serves every vehicle.
   Where XLA:CPU runs a trajectory as one function (tandemarm's default) the batch flies in
-  lanes: each run by the single run's program, one per core at once, so a run's row does not
-  depend on its batch, the batch size or the process (in this one or on a Dask worker).
+  lanes: each run by the single run's program, one per core at once and one more
+  (:data:`EXTRA_LANES`), so a run's row does not depend on its batch, the batch size or the
+  process (in this one or on a Dask worker).
   Else the batch is one vmapped program, and a batch shorter than ``batch_size`` (the
   campaign's last) is padded with copies of its last run, so every batch has the one shape.
 * A run whose vehicle has no hover trim, or cannot be built, is a row with ``error`` set and
@@ -297,10 +298,20 @@ def _flown(res, params: Params) -> dict[str, np.ndarray]:
     return {"t": res.t, "x": res.x, "ok": res.ok, "ee": ee, **res.signals}
 
 
+#: Lanes of a batch beyond the cores it is given (:func:`fly_batch`'s ``threads``): a lane's
+#: Python (the mission, the trim, the metrics: ≈ 9 of a run's ≈ 50 ms) does not keep a core
+#: busy all of its time, and one more lane flies meanwhile. Measured with
+#: ``benchmarks/bench_campaign.py`` (scenario 2, 2 cores): in this process 3 lanes against 2
+#: +8 % (median of 3 batches of 32), two single-core Dask workers with 2 lanes each against 1
+#: +10 % (3 campaigns of 96 runs each way, alternated).
+EXTRA_LANES = 1
+
+
 def _fly_in_lanes(campaign, controller, design, indices, ts, kept, loop, bp, keep, threads):
     """Each run prepared, flown (the single run's program, each of its mission's runs) and
-    made a row in one lane, ``threads`` lanes at once (:func:`tandemarm.xla.map_lanes`): one
-    lane's Python (mission, trim, metrics) runs while the others fly; nothing is padded."""
+    made a row in one lane, ``threads`` + :data:`EXTRA_LANES` lanes at once
+    (:func:`tandemarm.xla.map_lanes`): one lane's Python (mission, trim, metrics) runs while
+    the others fly; nothing is padded."""
     digest = campaign.digest
 
     def one(i: int):
@@ -310,7 +321,8 @@ def _fly_in_lanes(campaign, controller, design, indices, ts, kept, loop, bp, kee
             for e in ln.exo]
         return _result(campaign, controller, design, ln, flown, ts, i in keep)
 
-    return xla.map_lanes(one, indices, threads)
+    return xla.map_lanes(one, indices, (xla.threads() if threads is None else threads)
+                         + EXTRA_LANES)
 
 
 def _fly_vmapped(campaign, controller, design, indices, batch_size, ts, kept, loop, bp, keep):
@@ -367,8 +379,9 @@ def fly_batch(campaign: Campaign, controller: str, design, indices: Sequence[int
         [s], ``labels`` (R,), and per run r of the mission ``f"{r}.{key}"`` for
         :data:`TRAJ_KEYS`).
     threads : int, optional
-        Runs flown at once where the batch flies in lanes (default
-        :func:`tandemarm.xla.threads`).
+        Cores the batch may keep busy where it flies in lanes (default
+        :func:`tandemarm.xla.threads`); it flies ``threads`` + :data:`EXTRA_LANES` runs at
+        once.
 
     Returns
     -------

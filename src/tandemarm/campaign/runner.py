@@ -4,13 +4,13 @@
 controller's runs into batches of ``batch_size`` consecutive indices and flies them
 (:func:`tandemarm.campaign.batch.fly_batch`):
 
-* in this process (``workers=0``), its runs one per core at once (a batch in lanes,
-  :meth:`tandemarm.sim.closed_loop.Loop.run`), or
+* in this process (``workers=0``), its runs one per core at once and one more (a batch in
+  lanes, :data:`tandemarm.campaign.batch.EXTRA_LANES`), or
 * on a Dask cluster: a ``LocalCluster`` of ``workers`` single-threaded worker processes by
-  default, each flying its share of the cores' runs at once, or any running scheduler
-  (``scheduler="tcp://HOST:PORT"``), whose workers fly one run per task and as many tasks
-  at once as they have threads. The campaign and the designs are sent to the workers once;
-  each worker compiles the run's shape once (the on-disk compilation cache,
+  default, each flying its share of the cores' runs at once and one more, or any running
+  scheduler (``scheduler="tcp://HOST:PORT"``), whose workers fly two runs per task and as
+  many tasks at once as they have threads. The campaign and the designs are sent to the
+  workers once; each worker compiles the run's shape once (the on-disk compilation cache,
   :func:`tandemarm.xla.cache_dir`, is shared by the processes of one machine) and flies
   batch after batch.
 
@@ -193,9 +193,9 @@ class _Executor:
                  scheduler: str | None, say: Callable[[str], None]):
         self.campaign, self.designs, self.say = campaign, designs, say
         self.client = self.cluster = None
-        # runs of a task flown at once (a batch in lanes, Loop.run): this process's cores; a
-        # local cluster's worker its share of them; a scheduler's worker one per task (it
-        # runs as many tasks at once as it has threads)
+        # cores a task keeps busy (a batch in lanes, fly_batch: one lane more than these):
+        # this process's cores; a local cluster's worker its share of them; a scheduler's
+        # worker one per task (it runs as many tasks at once as it has threads)
         from tandemarm.xla import threads
 
         self.threads = (None if scheduler is None and workers == 0 else

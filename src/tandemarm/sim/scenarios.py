@@ -224,8 +224,11 @@ def random_joint_motion(params: Params, n: int, ts: float, seed: int,
         a = Phi[i, i]
         X[1:, i] = scipy.signal.lfilter([1.0], [1.0, -a], u, axis=0, zi=(a * x[i])[None, :])[0]
     s = X[:, 2] * scale
-    sd = (A @ X)[:, 2] * scale  # ṡ = (x2 − x3)/τ, exact (no noise in the x3 row)
-    sdd = ((A @ A) @ X)[:, 2] * scale  # s̈ (the noise enters x1 only)
+    # ṡ = (x2 − x3)/τ, exact (no noise in the x3 row), and s̈ (the noise enters x1 only): the
+    # last rows of A and A², as three products each (the (3, 3) @ (n, 3, 3) stack is slower)
+    A2 = A @ A
+    sd = (A[2, 0] * X[:, 0] + A[2, 1] * X[:, 1] + A[2, 2] * X[:, 2]) * scale
+    sdd = (A2[2, 0] * X[:, 0] + A2[2, 1] * X[:, 1] + A2[2, 2] * X[:, 2]) * scale
     th = np.tanh(s)
     g = c + h * th
     gd = h * (1 - th**2) * sd
