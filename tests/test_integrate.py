@@ -211,12 +211,14 @@ def test_simulate_batch_is_simulate_run_by_run():
 
     env = Env.calm(0.1)
     rng = np.random.default_rng(5)
-    b = integ.LANE_RUNS + 3  # one call of LANE_RUNS runs and three single ones
+    # two calls of LANE_RUNS runs and three single ones (on one thread and on two); on three
+    # threads, two groups are fewer than the lanes: every run a call of its own
+    b = 2 * integ.LANE_RUNS + 3
     us = np.stack([_inputs() + 0.01 * rng.standard_normal((N_STEPS, 7)) for _ in range(b)])
     x0 = np.stack([_x0()] * b)
     x0[1, 6] = 0.2  # the second run starts moving forward
     ref = [np.asarray(simulate(P, x0[i], us[i], env, DT)) for i in range(b)]
-    for threads in (1, 2):
+    for threads in (1, 2, 3):
         got = simulate_batch(P, x0, us, env, DT, threads=threads)
         assert got.shape == (b, N_STEPS + 1, 18)
         for i in range(b):

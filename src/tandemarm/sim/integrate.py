@@ -122,8 +122,10 @@ def _plant_run(params: Any, x0: Array, us: Array, env: Any, dt: float, joint_mod
 
 #: Runs per call of :func:`simulate_batch`'s lanes: :data:`LANE_RUNS` runs one after the other
 #: in one program (``lax.map`` of :func:`simulate`'s scan, the same bits), so a lane's Python
-#: per call (≈ 150 µs) is paid once for them; a batch's remainder runs one by one.
-LANE_RUNS = 8
+#: per call (≈ 0.6 ms with the transfers) is paid once for them; a batch's remainder, and a
+#: batch with fewer such groups than lanes, runs one by one. 16 against 8: 2.54 against 3.05 µs
+#: per trajectory-step for 256 trajectories of 200 steps on 2 cores (32: 2.59; medians of 4).
+LANE_RUNS = 16
 
 
 @partial(jax.jit, static_argnames=("dt", "joint_mode", "solver"))
@@ -192,7 +194,8 @@ def simulate_batch(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
 
     Returns the trajectories (B, n_steps + 1, 18). Each run is :func:`simulate`'s (the same
     scan, bit for bit), ``threads`` lanes at once (default :func:`tandemarm.xla.threads`), a
-    lane flying :data:`LANE_RUNS` runs per call: a trajectory compiled as one function uses
+    lane flying :data:`LANE_RUNS` runs per call (where that leaves every lane a call; else one
+    run per call): a trajectory compiled as one function uses
     one core, so the lanes share the cores (:func:`tandemarm.xla.map_lanes`). Where
     tandemarm's XLA option is not in effect the runs are one vmapped program instead. With
     ``check`` the first run whose state became non-finite raises :class:`SimulationDiverged`,
@@ -208,8 +211,9 @@ def simulate_batch(params: Any, x0: Any, us: Any, env: Any, dt: float, *,
         _checked(x0n[i], usn[i], dt_f)
     if xla.in_effect():
         b, k = len(x0n), LANE_RUNS
-        groups = [slice(i, i + k) for i in range(0, b - b % k, k)]
-        groups += [slice(i, i + 1) for i in range(b - b % k, b)]
+        full = b // k if b // k >= (xla.threads() if threads is None else threads) else 0
+        groups = [slice(i, i + k) for i in range(0, full * k, k)]
+        groups += [slice(i, i + 1) for i in range(full * k, b)]
 
         def one(g: slice):
             if g.stop - g.start == 1:
