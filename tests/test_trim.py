@@ -345,22 +345,20 @@ def test_require_flyable_keeps_the_trim_on_disk(params, tmp_path, monkeypatch):
         require_flyable(tight)
 
 
-@pytest.mark.parametrize("scale", [0.5, 0.9, 1.0, 1.3])
-def test_seed_speed_is_the_bisection_of_the_hover_thrust(params, scale):
+def test_seed_speed_is_the_bisection_of_the_hover_thrust(params):
     """The rotor-speed seed, one compiled bisection loop, is the bracket that the same steps
     from Python give (each step's thrust a separate call of the hover thrust): to the last
-    bit, and two ducts at it carry the weight to the bisection's resolution."""
+    bit, for weights of 0.4–1.4 times the vehicle's (the designs start from this seed: a bit
+    changed there would move the trim, the hover Jacobian and the H∞ design), and two ducts
+    at it carry the weight to the bisection's resolution."""
     from tandemarm.trim import SEED_BISECTIONS, _hover_thrust, _seed_speed
 
-    W = scale * float((params.vehicle.mass + np.sum(params.arm.link_mass)) * params.env.g)
-
-    def thrust(w):  # one duct's hover thrust at both rotors' speed w [N], params traced
-        return _hover_thrust(params, w)
-
-    lo, hi = 1.0, 2.0 * float(params.mixer.omega_max)
-    for _ in range(SEED_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if 2 * float(thrust(mid)) < W else (lo, mid)
-    w = _seed_speed(params, W)
-    assert w == 0.5 * (lo + hi)
-    assert 2 * float(thrust(w)) == pytest.approx(W, rel=1e-12)
+    W0 = float((params.vehicle.mass + np.sum(params.arm.link_mass)) * params.env.g)
+    for W in W0 * np.linspace(0.4, 1.4, 12):
+        lo, hi = 1.0, 2.0 * float(params.mixer.omega_max)
+        for _ in range(SEED_BISECTIONS):  # one duct's hover thrust, params traced, per step
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if 2 * float(_hover_thrust(params, mid)) < W else (lo, mid)
+        w = _seed_speed(params, W)
+        assert w == 0.5 * (lo + hi)
+        assert 2 * float(_hover_thrust(params, w)) == pytest.approx(W, rel=1e-12)
