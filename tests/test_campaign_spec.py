@@ -253,3 +253,44 @@ def test_a_run_is_prepared_once_for_every_controller(campaign, monkeypatch):
     assert calls == [0, 1, 2, 0, 0]
     bt._prepared(campaign, "another campaign's digest", design, 0, 0.01, 3)
     assert calls == [0, 1, 2, 0, 0, 0]
+
+
+def test_a_batch_flies_with_blas_on_one_thread(monkeypatch):
+    """While a batch flies, BLAS runs on one thread (a lane's small matrix products would
+    otherwise wake OpenBLAS's other threads on the cores the other lanes fly on), and the
+    process's setting is restored after, also when the batch raises."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from tandemarm.campaign import batch
+    from tandemarm.control.composite import placeholder_design
+
+    def blas_threads() -> dict[str, int]:  # each BLAS library loaded: its threads
+        return {i["filepath"]: i["num_threads"] for i in threadpool_info()
+                if i["user_api"] == "blas"}
+
+    seen = []
+
+    def lanes(campaign, controller, design, indices, *args):
+        seen.append(blas_threads())
+        return [({"index": i}, None, 0.0) for i in indices]
+
+    monkeypatch.setattr(batch, "_fly_in_lanes", lanes)
+    monkeypatch.setattr(batch, "_fly_vmapped", lambda c, k, d, indices, *a: lanes(c, k, d,
+                                                                                    indices))
+    camp = parse_campaign({"campaign": {"mission": "1", "controllers": ["bc"], "runs": 4}})
+    with threadpool_limits(limits=2, user_api="blas"):  # a process with two BLAS threads
+        before = blas_threads()
+        out = batch.fly_batch(camp, "bc", placeholder_design(), [0, 1, 2], 4)
+        assert [r["index"] for r in out.rows] == [0, 1, 2]
+        assert {k: v for k, v in blas_threads().items() if k in before} == before
+
+        def boom(*a):
+            raise RuntimeError("lane failed")
+
+        monkeypatch.setattr(batch, "_fly_in_lanes", boom)
+        monkeypatch.setattr(batch, "_fly_vmapped", boom)
+        with pytest.raises(RuntimeError, match="lane failed"):
+            batch.fly_batch(camp, "bc", placeholder_design(), [0], 4)
+        assert {k: v for k, v in blas_threads().items() if k in before} == before
+    assert before and all(v == 2 for v in before.values())
+    assert seen and all(n == 1 for s in seen for n in s.values())

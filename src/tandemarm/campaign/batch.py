@@ -357,6 +357,18 @@ def _fly_vmapped(campaign, controller, design, indices, batch_size, ts, kept, lo
     return out
 
 
+def _one_blas_thread():
+    """BLAS on one thread while a batch flies (``threadpoolctl``; restored after). A run's
+    Python calls BLAS on 3×3 to 9×9 matrices (the trim's Newton steps, the mission, the
+    metrics), and OpenBLAS's second thread then spins on the core another lane flies on:
+    ``tandemarm campaign run`` of 1,000 scenario-2 runs in this process took 43.4 s with
+    OpenBLAS's default 2 threads and 32.5 s with 1 (2 cores; 1,450 against 2,076 simulated s
+    per s once compiled)."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def fly_batch(campaign: Campaign, controller: str, design, indices: Sequence[int],
               batch_size: int, *, keep: Collection[int] = (),
               threads: int | None = None) -> BatchOut:
@@ -403,12 +415,13 @@ def fly_batch(campaign: Campaign, controller: str, design, indices: Sequence[int
     if campaign.plain_l1 and "l1" in bp:  # the L1 predictor as printed (eqs 29-56)
         bp["l1"] = {**bp["l1"], "sat_aware": np.asarray(0.0)}
     keep = set(keep)
-    if loop.one_function():
-        results = _fly_in_lanes(campaign, controller, design, indices, ts, kept, loop, bp,
-                                keep, threads)
-    else:
-        results = _fly_vmapped(campaign, controller, design, indices, batch_size, ts, kept,
-                               loop, bp, keep)
+    with _one_blas_thread():
+        if loop.one_function():
+            results = _fly_in_lanes(campaign, controller, design, indices, ts, kept, loop, bp,
+                                    keep, threads)
+        else:
+            results = _fly_vmapped(campaign, controller, design, indices, batch_size, ts,
+                                   kept, loop, bp, keep)
     out = BatchOut(controller, [])
     for i, (row, rec, sim_s) in zip(indices, results, strict=True):
         out.rows.append(row)
