@@ -32,9 +32,10 @@ vehicle mass uncertain, uniform ±10 % (relative), sensor noise on (the default)
    Linux carries the forking parent's peak across ``execve``) and its RSS at the end; every
    campaign also records ``getrusage(RUSAGE_CHILDREN)`` (its largest waited-for descendant:
    for a cluster, a worker).
-4. The 1,000-run figure: flown only with ``--full`` (a 1,000-run campaign on the largest
-   worker count); otherwise ``1000 × 60 s / throughput`` of the best campaign of 2., printed
-   as "projected from the measured throughput", never as a measurement.
+4. The 1,000-run figure: flown only with ``--full`` (a 1,000-run campaign on each worker
+   count of ``--full-workers``, default the largest of ``--workers``); otherwise
+   ``1000 × 60 s / throughput`` of the best campaign of 2., printed as "projected from the
+   measured throughput", never as a measurement.
 
 The machine may be shared: ``os.getloadavg()`` is recorded before and after each
 measurement. The children inherit the persistent compilation cache: a later process of a
@@ -42,7 +43,8 @@ shape already compiled loads it (seconds) instead of compiling it (about a minut
 table and writes ``benchmarks/results/bench_campaign.json``.
 
     python benchmarks/bench_campaign.py [--controller bc] [--batch-sizes 1,4,16] [--repeat 3]
-        [--runs 64] [--batch 16] [--workers 0,1,2] [--mem-runs 32,96] [--full] [--threads 1]
+        [--runs 64] [--batch 16] [--workers 0,1,2] [--mem-runs 32,96] [--full]
+        [--full-workers 0,2] [--threads 1]
         [--vs REV]
 
 ``--vs REV`` runs it all on a worktree of ``REV`` first and then on this tree, back to
@@ -246,6 +248,9 @@ def main() -> None:
     ap.add_argument("--mem-runs", default="32,96", help="campaign sizes of the memory check")
     ap.add_argument("--full", action="store_true",
                     help=f"also fly a {FULL_RUNS}-run campaign (else its time is projected)")
+    ap.add_argument("--full-workers", default="",
+                    help=f"worker counts of the {FULL_RUNS}-run campaigns (default: the "
+                         "largest of --workers)")
     ap.add_argument("--threads", default="1")
     ap.add_argument("--vs", metavar="REV",
                     help="run the whole bench on a worktree of REV first, then on this tree, "
@@ -311,13 +316,17 @@ def main() -> None:
     out["campaign_1000"] = {"projected_s": proj, "from_workers": best["workers"],
                             "from_throughput": best["steady_throughput"], "measured": None}
     if args.full:
-        w = max(workers)
-        print(f"4. a {FULL_RUNS}-run campaign, workers {w}, batch {args.batch}", flush=True)
-        r = _campaign(args.controller, FULL_RUNS, w, args.batch, args.threads)
-        out["campaign_1000"]["measured"] = r
-        print(f"{FULL_RUNS} runs: total {r['wall_s']:.1f} s, flying {r['flying_s']:.1f} s "
-              f"(first batch {r['first_batch_s']:.1f} s), {r['steady_throughput']:.0f} "
-              f"simulated s per s after compilation", flush=True)
+        fulls = ([int(w) for w in args.full_workers.split(",")] if args.full_workers
+                 else [max(workers)])
+        out["campaign_1000"]["measured_all"] = []
+        for w in fulls:
+            print(f"4. a {FULL_RUNS}-run campaign, workers {w}, batch {args.batch}", flush=True)
+            r = _campaign(args.controller, FULL_RUNS, w, args.batch, args.threads)
+            out["campaign_1000"]["measured"] = r
+            out["campaign_1000"]["measured_all"].append(r)
+            print(f"{FULL_RUNS} runs: total {r['wall_s']:.1f} s, flying {r['flying_s']:.1f} s "
+                  f"(first batch {r['first_batch_s']:.1f} s), {r['steady_throughput']:.0f} "
+                  f"simulated s per s after compilation", flush=True)
     out["load_end"] = _load()
     out["bench_wall_s"] = time.perf_counter() - t_all
 
@@ -346,11 +355,14 @@ def main() -> None:
     rows.append((f"{FULL_RUNS} runs after compilation [s], PROJECTED from the measured "
                  f"throughput (workers {best['workers']})", f"{proj:.1f}",
                  f"< {TARGET_1000_S:.0f}", _ok(proj < TARGET_1000_S) + " (projection)"))
-    if args.full:
-        r = out["campaign_1000"]["measured"]
+    for r in out["campaign_1000"].get("measured_all", []):
         rows.append((f"{FULL_RUNS} runs, workers {r['workers']}: flying [s], measured "
                      "(includes the first batch's compile)", f"{r['flying_s']:.1f}",
                      f"< {TARGET_1000_S:.0f}", _ok(r["flying_s"] < TARGET_1000_S)))
+        rows.append((f"{FULL_RUNS} runs, workers {r['workers']}: after compile [sim s/s], "
+                     "measured", f"{r['steady_throughput']:.0f}",
+                     f">= {TARGET_THROUGHPUT:.0f} (2 cores)",
+                     _ok(r["steady_throughput"] >= TARGET_THROUGHPUT)))
         rows.append((f"{FULL_RUNS} runs, workers {r['workers']}: total wall [s], measured",
                      f"{r['wall_s']:.1f}", "-", ""))
     width = max(len(a) for a, *_ in rows)

@@ -443,7 +443,8 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--workers", type=_non_negative_int, default=None,
                    help="worker processes of the local Dask cluster (default: one per core, "
                         "at most 4: each compiles the loop and holds 1-3 GB; 0: fly in this "
-                        "process)")
+                        "process, one lane per core and one more: on one machine the faster, "
+                        "docs/simulation.md 'Trig-free forms, one lane more')")
     q.add_argument("--scheduler", default=None,
                    help="address of a running Dask scheduler (tcp://HOST:PORT) instead of a "
                         "local cluster")
