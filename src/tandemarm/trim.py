@@ -105,7 +105,7 @@ def _seed_speed_jit(params: Params, weight):
 def _seed_speed(params: Params, weight: float) -> float:
     """Rotor speed [rad/s] at which two ducts in hover carry ``weight`` [N]: bisection on
     [1, 2 Ω_max] rad/s, :data:`SEED_BISECTIONS` steps in one compiled call (a campaign trims
-    every sampled vehicle: 60 calls from Python cost 1.8 ms a trim)."""
+    every sampled vehicle: 60 calls from Python cost 1.5–1.8 ms a trim, the loop 0.06 ms)."""
     return float(_seed_speed_jit(params, jnp.asarray(weight, dtype=float)))
 
 
