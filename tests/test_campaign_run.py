@@ -118,6 +118,29 @@ def test_local_cluster_gives_identical_rows(spec, reference, tmp_path):
     _same(_rows(tmp_path / "c"), reference[1])
 
 
+def test_local_cluster_workers_allocate_as_this_process(monkeypatch):
+    """The campaign's local cluster starts its workers without distributed's
+    MALLOC_TRIM_THRESHOLD_ (it cost a run 67-69 ms of a core against 54-58 ms,
+    runner._TRIM_KEY), keeping distributed's one BLAS thread per worker; a value the user
+    exported still reaches them."""
+    import os
+
+    from dask.distributed import Client
+
+    from tandemarm.campaign.runner import local_cluster
+
+    def env() -> tuple:
+        return (os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OPENBLAS_NUM_THREADS"))
+
+    for exported, expect in ((None, None), ("1000000", "1000000")):
+        if exported is None:
+            monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+        else:
+            monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", exported)
+        with local_cluster(1) as cluster, Client(cluster) as client:
+            assert list(client.run(env).values()) == [(expect, "1")]
+
+
 def test_a_vmapped_batch_gives_the_same_rows_to_rounding(spec, reference, tmp_path,
                                                         monkeypatch):
     """Where a single run is not one function (tandemarm's XLA option off) a batch is one

@@ -43,7 +43,7 @@ import numpy as np
 from tandemarm.campaign.schema import BATCH_SIZE, KEEP_SAMPLE, KEEP_WORST, PRIMARY
 from tandemarm.campaign.spec import Campaign
 
-__all__ = ["CampaignDirError", "CampaignResult", "read_rows", "run_campaign"]
+__all__ = ["CampaignDirError", "CampaignResult", "local_cluster", "read_rows", "run_campaign"]
 
 MANIFEST = "campaign.json"
 PARTS = "parts"
@@ -186,6 +186,32 @@ def _keep(chunk: list[int]) -> set[int]:
     return {i for i in chunk if i < KEEP_SAMPLE}
 
 
+#: The Dask setting that has a nanny start its worker with ``MALLOC_TRIM_THRESHOLD_=65536``
+#: (distributed's default, against memory fragmentation in long-lived workers). Setting that
+#: variable at all turns off glibc's dynamic mmap threshold, so every large array a run
+#: allocates (its trajectory and signals, several MB) is mapped and unmapped again and its
+#: pages faulted in afresh: a scenario-2 run then costs 67-69 ms of one core against 54-58
+#: ms without it (two plain processes of 2 lanes each, 160 runs each, 2 cores; a two-worker
+#: LocalCluster with it: 65 ms, 1,742-1,843 simulated s per s). The local cluster a campaign
+#: starts leaves the variable out, so its workers allocate as this process does (its memory
+#: stays bounded by the batch, benchmarks/bench_campaign.py); a variable the user exported
+#: still reaches the workers, and a scheduler's workers (``--scheduler``) keep their own
+#: settings.
+_TRIM_KEY = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+
+
+
+def local_cluster(workers: int):
+    """A Dask ``LocalCluster`` of ``workers`` single-threaded worker processes, started
+    without distributed's ``MALLOC_TRIM_THRESHOLD_`` (:data:`_TRIM_KEY`); close it after use."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    with dask.config.set({_TRIM_KEY: None}):  # None: the nanny leaves the variable out
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None, silence_logs=40)
+
+
 class _Executor:
     """Runs :func:`~tandemarm.campaign.batch.fly_batch` tasks in this process or on Dask."""
 
@@ -203,7 +229,7 @@ class _Executor:
         if scheduler is None and workers == 0:
             return
         try:
-            from dask.distributed import Client, LocalCluster
+            from dask.distributed import Client
         except ImportError as err:  # pragma: no cover - a dependency of the project
             raise RuntimeError(f"Dask is not installed ({err}); pip install "
                                "'dask[distributed]', or run in this process (--workers 0)"
@@ -214,9 +240,7 @@ class _Executor:
         else:
             say(f"starting a local Dask cluster of {workers} worker process"
                 f"{'es' if workers > 1 else ''} (one thread each)")
-            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                        processes=True, dashboard_address=None,
-                                        silence_logs=40)
+            self.cluster = local_cluster(workers)
             self.client = Client(self.cluster)
         nw = len(self.client.scheduler_info().get("workers", {}))
         say(f"Dask: {nw} worker{'s' if nw != 1 else ''} at {self.client.scheduler.address}")

@@ -181,12 +181,11 @@ def run_targets(seeds: Sequence[int], controllers: Sequence[str], params: Params
         # one local cluster for every campaign: its workers keep their compiled loops from
         # one campaign to the next (a batch shape of one mission serves another of the same
         # length), instead of a cluster started, and every loop compiled again, per mission
-        from dask.distributed import LocalCluster
+        from tandemarm.campaign.runner import local_cluster
 
         say(f"starting a local Dask cluster of {workers} worker process"
             f"{'es' if workers > 1 else ''} (one thread each) for the campaigns")
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
+        cluster = local_cluster(workers)
 
     def fly(camp: Campaign, slug: str, batch: int) -> list[dict[str, Any]]:
         nonlocal errors
