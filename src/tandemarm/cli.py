@@ -443,8 +443,9 @@ def _parser() -> argparse.ArgumentParser:
     q.add_argument("--workers", type=_non_negative_int, default=None,
                    help="worker processes of the local Dask cluster (default: one per core, "
                         "at most 4: each compiles the loop and holds 1-3 GB; 0: fly in this "
-                        "process, one lane per core and one more: on one machine the faster, "
-                        "docs/simulation.md 'Trig-free forms, one lane more')")
+                        "process, one lane per core and one more; on 2 cores two workers flew "
+                        "scenario-2 campaigns 8-12 %% faster once compiled, "
+                        "docs/simulation.md 'Throughput')")
     q.add_argument("--scheduler", default=None,
                    help="address of a running Dask scheduler (tcp://HOST:PORT) instead of a "
                         "local cluster")
