@@ -294,3 +294,24 @@ def test_a_batch_flies_with_blas_on_one_thread(monkeypatch):
         assert {k: v for k, v in blas_threads().items() if k in before} == before
     assert before and all(v == 2 for v in before.values())
     assert seen and all(n == 1 for s in seen for n in s.values())
+
+
+def test_batches_at_once_keep_one_blas_thread_until_the_last_ends():
+    """Two batches of one process overlapping (a scheduler's worker with two threads): the
+    first to end leaves BLAS on one thread for the other; the last restores the setting."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from tandemarm.campaign.batch import _one_blas_thread
+
+    def blas_threads() -> set[int]:
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        first, second = _one_blas_thread(), _one_blas_thread()
+        first.__enter__()
+        second.__enter__()
+        assert blas_threads() == {1}
+        first.__exit__(None, None, None)  # the first batch ends; the second still flies
+        assert blas_threads() == {1}
+        second.__exit__(None, None, None)
+        assert blas_threads() == {2}

@@ -33,6 +33,7 @@ The rows' columns are :mod:`tandemarm.campaign.schema`'s.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import threading
@@ -357,16 +358,36 @@ def _fly_vmapped(campaign, controller, design, indices, batch_size, ts, kept, lo
     return out
 
 
+_BLAS_LOCK = threading.Lock()
+_BLAS_HOLD: dict[str, Any] = {"count": 0, "limiter": None}
+
+
+@contextlib.contextmanager
 def _one_blas_thread():
     """BLAS on one thread while a batch flies (``threadpoolctl``; restored after). A run's
     Python calls BLAS on 3×3 to 9×9 matrices (the trim's Newton steps, the mission, the
     metrics), and OpenBLAS's second thread then spins on the core another lane flies on:
     ``tandemarm campaign run`` of 1,000 scenario-2 runs in this process took 43.4 s with
     OpenBLAS's default 2 threads and 32.5 s with 1 (2 cores; 1,450 against 2,076 simulated s
-    per s once compiled)."""
+    per s once compiled).
+
+    The limit is the process's: batches flying at once in one process (a scheduler's worker
+    with several threads runs several tasks) share it, the first applies it and the last to
+    end restores the setting."""
     from threadpoolctl import threadpool_limits
 
-    return threadpool_limits(limits=1, user_api="blas")
+    with _BLAS_LOCK:
+        if _BLAS_HOLD["count"] == 0:
+            _BLAS_HOLD["limiter"] = threadpool_limits(limits=1, user_api="blas")
+        _BLAS_HOLD["count"] += 1
+    try:
+        yield
+    finally:
+        with _BLAS_LOCK:
+            _BLAS_HOLD["count"] -= 1
+            if _BLAS_HOLD["count"] == 0:
+                _BLAS_HOLD.pop("limiter").restore_original_limits()
+                _BLAS_HOLD["limiter"] = None
 
 
 def fly_batch(campaign: Campaign, controller: str, design, indices: Sequence[int],
