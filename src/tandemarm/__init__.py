@@ -3,10 +3,16 @@
 Importing the package enables JAX's float64 mode: every computation in the
 simulation loop runs in double precision (see docs/model.md). It also sets one XLA:CPU
 option in ``XLA_FLAGS`` (unless you set your own): a single simulation loop is compiled as
-one function, 3–6× faster per sample (:mod:`tandemarm.xla`).
+one function, 3–6× faster per sample (:mod:`tandemarm.xla`). And, before NumPy loads, it pins
+OpenBLAS's kernels (``OPENBLAS_CORETYPE=Haswell`` on x86-64 Linux, unless you set yours): the
+controller designs are then the same on every such machine (:mod:`tandemarm.blas`).
 """
 
-from tandemarm import xla
+from tandemarm import blas  # first: NumPy's OpenBLAS reads its variable when it loads
+
+blas.configure()
+
+from tandemarm import xla  # noqa: E402
 
 xla.configure()
 

@@ -55,7 +55,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-from tandemarm import stages
+from tandemarm import blas, stages
 from tandemarm.control.composite import CompositeDesign, retune_for_l1
 from tandemarm.control.wbc import design_wbc
 from tandemarm.files import write_json
@@ -390,6 +390,9 @@ def write_manifest(out: Path, started_ns: int, params, config: str | None,
         "versions": {"python": platform.python_version(),
                      **{p: ver(p) for p in ("tandemarm", "jax", "jaxlib", "numpy", "scipy",
                                             "control", "slycot")}},
+        # the designs depend on the BLAS kernels' rounding (tandemarm.blas)
+        "blas": {"kernels": blas.kernel(),
+                 "pinned": blas.pinned() is None, "not_pinned_because": blas.pinned()},
         "files": files, "stale": stale}
     if report is not None:
         manifest["report"] = report

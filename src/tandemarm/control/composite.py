@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from tandemarm import blas
 from tandemarm import published as pub
 from tandemarm.files import dumps, jsonable, write_text
 from tandemarm.linearize import linearize_hover
@@ -129,8 +130,10 @@ def store_design(path: Path, text: str) -> None:
 
 
 def _key(params, gains: str, ts: float, n_starts: int, seed: int, extra: dict) -> str:
+    # the BLAS kernels too: the synthesis amplifies their rounding (tandemarm.blas)
     blob = json.dumps({"p": jsonable(to_dict(params)), "g": gains, "ts": ts, "n": n_starts,
-                       "s": seed, "v": _VERSION, "x": extra}, sort_keys=True, default=str)
+                       "s": seed, "v": _VERSION, "x": extra, "blas": blas.kernel()},
+                      sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 

@@ -64,6 +64,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from tandemarm import blas
 from tandemarm.control import allocation as al
 from tandemarm.control import composite
 from tandemarm.control import estimator as est
@@ -269,7 +270,8 @@ def design_wbc(params: Params | None = None, *, gains: WbcGains | None = None,
         raise ValueError(f"ts = {ts} s: allowed (0, 0.1]")
     say = progress or (lambda s: None)
     key = hashlib.sha256(json.dumps(jsonable({"p": to_dict(params), "g": asdict(gains),
-                                              "ts": ts, "v": _VERSION}),
+                                              "ts": ts, "v": _VERSION,
+                                              "blas": blas.kernel()}),
                                     sort_keys=True, default=str).encode()).hexdigest()[:20]
     path = design_cache_dir() / f"wbc-{key}.json"
     if cache and path.exists():
