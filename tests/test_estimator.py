@@ -134,3 +134,25 @@ def test_steady_state_matches_the_riccati_solution(params):
     # the tilt is observed through the accelerometer and the position fixes: roll and pitch
     # better than yaw, which only the gyro and the attitude fix see
     assert ref["sigma_attitude"][0] < ref["sigma_attitude"][2]
+
+
+def test_the_loops_linear_algebra_against_numpy():
+    """The forms the controller's loop uses instead of ``dot`` and LAPACK (so that XLA:CPU
+    compiles the loop as one function, tandemarm.xla): the estimator's products, the
+    Gauss-Jordan solve with a matrix right-hand side and the adjugate inverse, against
+    NumPy's on random well-conditioned matrices."""
+    from tandemarm.model.multibody import inv3, solve_spd
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        A, B = rng.normal(size=(9, 9)), rng.normal(size=(9, 6))
+        np.testing.assert_allclose(est._mm(jnp.asarray(A), jnp.asarray(B)), A @ B,
+                                   rtol=0, atol=1e-13)
+        S = A @ A.T + 0.1 * np.eye(9)  # positive definite, as an innovation covariance is
+        X = np.asarray(solve_spd(jnp.asarray(S), jnp.asarray(B)))
+        np.testing.assert_allclose(X, np.linalg.solve(S, B), rtol=1e-9, atol=1e-11)
+        x = np.asarray(solve_spd(jnp.asarray(S), jnp.asarray(B[:, 0])))
+        np.testing.assert_array_equal(x, X[:, 0])  # a vector is the matrix's first column
+        M = rng.normal(size=(3, 3)) + 3 * np.eye(3)
+        np.testing.assert_allclose(inv3(jnp.asarray(M)), np.linalg.inv(M), rtol=1e-12,
+                                   atol=1e-13)

@@ -115,3 +115,41 @@ def test_threads_from_the_environment_or_the_cores():
     for bad in ("0", "-2", "two", "1.5", "2000"):
         with pytest.raises(ValueError, match="TANDEMARM_THREADS"):
             xla.threads({"TANDEMARM_THREADS": bad})
+
+
+def _entry(text: str) -> str:
+    """The ENTRY computation of a compiled HLO module's text."""
+    return text[text.index("\nENTRY"):]
+
+
+@pytest.mark.heavy
+def test_the_whole_body_controllers_run_is_one_function(params):
+    """The WBC's single run compiles to one call too: its loop holds no LAPACK custom call
+    (the controller's small solves are Gauss-Jordan and adjugates) and no float64 ``dot``
+    that XLA:CPU hands to Eigen (the estimator's 9×9 products are elementwise), the two
+    things XLA's SmallWhileLoopHoistingPass refuses, and it touches less than
+    ``SMALL_LOOP_BYTES`` per sample (400-450 kB). As kernels it ran 4-5× slower."""
+    import re
+
+    from tandemarm.sim.controllers import controller, designs_for
+    from tandemarm.sim.scenarios import build_scenario, scenario_signals
+
+    design = designs_for(("wbc",), params, "ours", None)["wbc"]
+    ctrl = controller("wbc")
+    loop = ctrl.loop(float(design.ts), 0, None)
+    bp = ctrl.block_params(design)
+    sc = build_scenario("2", params, ts=float(design.ts), seed=0)
+    n = 300
+    exo = scenario_signals(sc.name, 0, sc.runs[0], params, np.asarray(design.x_trim)[0:3],
+                           sc.runs[0].p_ref.shape[0], 0, True, noise_params=params)
+    exo = {k: v[:n] for k, v in exo.items()}
+    exo_j, x0_j, _ = loop._inputs(np.asarray(design.x_trim, float), exo, False)
+    prog = loop._program((params, bp, x0_j, exo_j), False, False)
+    if prog is None:
+        text = loop._run.lower(params, bp, x0_j, exo_j, batched=False).compile().as_text()
+    else:
+        call, leaves = prog
+        text = call.lower(*leaves).compile().as_text()
+    assert not re.search(r"custom_call_target", text)
+    entry = _entry(text)
+    assert "xla_cpu_small_call" in entry and " while(" not in entry

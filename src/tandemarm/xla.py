@@ -11,7 +11,8 @@ whose one iteration touches fewer bytes than ``xla_cpu_small_while_loop_byte_thr
 (the ``SmallWhileLoopHoistingPass``); the kernels become plain function calls.
 
 :data:`SMALL_LOOP_BYTES` raises that threshold so that a single closed-loop run (one
-trajectory) qualifies; a vmapped batch of 2 or more runs does not. So a batch (``--controller
+trajectory, the whole-body controller's included) qualifies; a vmapped batch of 8 composite
+runs does not. A batch (``--controller
 both``, the Monte Carlo campaigns, ``reproduce``) is flown in lanes
 (``sim.closed_loop.Loop.run``): each run by the single run's program, :func:`threads` of them
 at once. A program compiled as one function runs on the thread that calls it, so one thread
@@ -55,10 +56,16 @@ __all__ = ["PROGRAMS_SWITCH", "SMALL_LOOP_BYTES", "SMALL_LOOP_OPTION", "THREADS_
 SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 
 #: The bound tandemarm sets [bytes per loop iteration, by XLA's cost analysis]. Bisected on
-#: the composite closed loop (``sim.composite_loop.composite_loop``, 10 ms step): one run
-#: touches under 250 kB per sample, a batch of 2 between 350 and 450 kB. The bound sits
-#: between them: a batch runs faster as kernels on both cores (docs/simulation.md, "Speed").
-SMALL_LOOP_BYTES = 300_000
+#: the closed loops (10 ms step): a composite run (``sim.composite_loop.composite_loop``)
+#: touches under 250 kB per sample, a batch of 2 of them between 350 and 450 kB, a
+#: whole-body controller's run (``control.wbc``) between 400 and 450 kB, a vmapped batch of 8
+#: composite runs more than the bound. It was 300 kB, between a composite run and a batch of
+#: 2, when batches flew as one vmapped program (faster as kernels on both cores); since they
+#: fly in lanes (each run the single run's program, :meth:`~tandemarm.sim.closed_loop.Loop.run`)
+#: only single runs need to qualify, and at 300 kB the WBC's did not: it ran as kernels,
+#: 109-125 µs per sample against 89-91 µs as one function (scenario 2, 2 cores;
+#: docs/simulation.md, "Speed"). 1 MB leaves the WBC twice its size.
+SMALL_LOOP_BYTES = 1_000_000
 
 _ENV_SWITCH = "TANDEMARM_XLA_SMALL_LOOP"
 

@@ -60,6 +60,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from tandemarm.model.multibody import inv3, solve_spd
 from tandemarm.model.rotations import euler_rate_matrix, euler_to_rotation
 from tandemarm.params import Params
 
@@ -114,6 +115,13 @@ class EstState(NamedTuple):
     started: Array  # bool, a measurement has been taken
 
 
+
+def _mm(A: Array, B: Array) -> Array:
+    """A B as elementwise products summed (no ``dot``): XLA:CPU computes a 9×9 ``dot`` of
+    float64 by a call into Eigen, and a loop that holds one cannot be compiled as one
+    function (``SmallWhileLoopHoistingPass``, :mod:`tandemarm.xla`); this form fuses."""
+    return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
+
 def init() -> EstState:
     """Empty filter: the first measurement initialises it (:func:`step`)."""
     z3 = jnp.zeros(3)
@@ -158,18 +166,20 @@ def step(ep: EstimatorParams, state: EstState, y: Array, imu: Array
                    [I3, Z3]])
     Qw = jnp.diag(jnp.concatenate([jnp.full(3, (ts * ep.sigma_g) ** 2),
                                    jnp.full(3, ep.sigma_a ** 2)]))
-    P_pred = F @ state.P @ F.T + G @ Qw @ G.T
+    P_pred = _mm(_mm(F, state.P), F.T) + _mm(_mm(G, Qw), G.T)
     # --- update with [p, R̂⁻ v_b, Φ]
     u = R_pred @ y[6:9]
     H = jnp.block([[I3, Z3, Z3], [Z3, I3, _skew(u)], [Z3, Z3, J]])
     Rm = jnp.diag(jnp.concatenate([jnp.full(3, ep.sigma_p ** 2), jnp.full(3, ep.sigma_v ** 2),
                                    jnp.full(3, ep.sigma_att ** 2)]))
     innov = jnp.concatenate([y[0:3] - p_pred, u - v_pred, _wrap(y[3:6] - att_pred)])
-    S = H @ P_pred @ H.T + Rm
-    K = jnp.linalg.solve(S, H @ P_pred).T  # P Hᵀ S⁻¹ (S, P symmetric)
+    HP = _mm(H, P_pred)
+    S = _mm(HP, H.T) + Rm
+    # P Hᵀ S⁻¹ (S, P symmetric; S positive definite: Gauss-Jordan, no LAPACK call in the loop)
+    K = solve_spd(S, HP).T
     e = K @ innov
-    IKH = jnp.eye(9) - K @ H
-    P = IKH @ P_pred @ IKH.T + K @ Rm @ K.T  # Joseph form
+    IKH = jnp.eye(9) - _mm(K, H)
+    P = _mm(_mm(IKH, P_pred), IKH.T) + _mm(_mm(K, Rm), K.T)  # Joseph form
     P = 0.5 * (P + P.T)
     att = att_pred + euler_rate_matrix(att_pred[0], att_pred[1]) @ (R_pred.T @ e[6:9])
     att = att.at[2].set(_wrap(att[2]))
@@ -177,7 +187,7 @@ def step(ep: EstimatorParams, state: EstState, y: Array, imu: Array
     # --- first sample: the measurement itself, with its covariance (δθ = J⁻¹ ΔΦ,
     # J⁻¹ = R W⁻¹; the velocity resolved by the measured attitude carries its error)
     R0, J0 = _att_jacobian(y[3:6])
-    Ji = jnp.linalg.inv(J0)
+    Ji = inv3(J0)
     Pt = ep.sigma_att ** 2 * Ji @ Ji.T
     u0 = R0 @ y[6:9]
     Su = _skew(u0)

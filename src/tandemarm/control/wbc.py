@@ -526,8 +526,8 @@ def _gripper_reference(wp: WbcParams, xh, acc, ee_ref, qref):
     lam2 = wp.ik_damping ** 2
     lo, hi = jnp.asarray(arm.q_min), jnp.asarray(arm.q_max)
 
-    def pinv(J):
-        return J.T @ jnp.linalg.inv(J @ J.T + lam2 * jnp.eye(3))
+    def pinv(J):  # damped: J J^T + λ² E is positive definite (no LAPACK call, tandemarm.xla)
+        return J.T @ mb.inv3(J @ J.T + lam2 * jnp.eye(3))
 
     def newton(_, q):
         J = mb.gripper_jacobian(arm, q)
@@ -754,7 +754,7 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     rate_cmd = rate_cmd + att_rate_ff[0:2]
     phidd_rp = wp.att_k_rate * (rate_cmd - att_dot[0:2])
     phidd = jnp.concatenate([phidd_rp, a_cmd[3:4]])
-    wdot_des = jnp.linalg.solve(Wm, phidd)
+    wdot_des = mb.inv3(Wm) @ phidd
     wdot_des = wdot_des.at[0].set(jnp.clip(wdot_des[0], a_lo, a_hi))
     # ---- whole-body inverse dynamics with ω̇_des: the moments and the thrust
     # (RNEA is linear in the accelerations: add ω̇_des's columns of the mass matrix)
@@ -779,7 +779,7 @@ def wbc_step(wp: WbcParams, state: WbcState, xh: Array, acc: Array, p_ref: Array
     # what the servos will deliver (their torque–speed line) and the joint acceleration that
     # gives, for the observer next sample: q̈ = q̈_cmd + M_qq⁻¹ (τ_line − τ_u)
     lo_l, hi_l = joint_torque_limits(m, qd)
-    qdd_ach = qdd_cmd + jnp.linalg.solve(Mm_qq, jnp.clip(tau, lo_l, hi_l) - tau_u)
+    qdd_ach = qdd_cmd + mb.solve_spd(Mm_qq, jnp.clip(tau, lo_l, hi_l) - tau_u)
     # ---- integrators with conditional integration (anti-windup)
     tol = jnp.array([0.05, 0.01, 0.01, 0.01])
     short = jnp.abs(alloc.short) > tol  # Fz, Mx, My, Mz

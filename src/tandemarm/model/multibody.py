@@ -43,6 +43,7 @@ __all__ = [
     "forward_dynamics_prescribed",
     "gripper_jacobian",
     "gripper_wrench",
+    "inv3",
     "kinetic_energy",
     "link_inertias",
     "mass_and_bias",
@@ -495,20 +496,36 @@ def bias_forces(params: Params, q: Array, nu: Array, g_b: Array,
 
 
 def solve_spd(M: Array, b: Array) -> Array:
-    """Solve M x = b for a small symmetric positive-definite M (Gauss–Jordan, no pivoting).
+    """Solve M x = b for a small symmetric positive-definite M (Gauss–Jordan, no pivoting);
+    ``b`` (n,) or (n, k), ``x`` of its shape.
 
     Unrolled over the n columns; each column is one rank-1 update of the whole [M | b],
     A ← A − (A[:, k] − e_k) A[k, :] / A[k, k] (row k becomes the pivot row, the others lose
     their column k), a single fused kernel on XLA:CPU, faster inside ``jit``/``scan``/``vmap``
-    than LAPACK calls or scalar Cholesky. Without pivoting it relies on M being positive
-    definite (mass matrices are).
+    than LAPACK calls or scalar Cholesky, and no custom call: a loop that holds it can be
+    compiled as one function (:mod:`tandemarm.xla`; ``jnp.linalg.solve`` is LAPACK's). Without
+    pivoting it relies on M being positive definite (mass matrices, covariances are).
     """
     n = M.shape[0]
-    A = jnp.concatenate([M, b[:, None]], axis=1)
+    vec = b.ndim == 1
+    A = jnp.concatenate([M, b[:, None] if vec else b], axis=1)
     e = np.eye(n)
     for k in range(n):
         A = A - (A[:, k] - e[k])[:, None] * (A[k] / A[k, k])[None, :]
-    return A[:, n]
+    return A[:, n] if vec else A[:, n:]
+
+
+def inv3(A: Array) -> Array:
+    """Inverse of a 3×3 matrix by its adjugate, without a LAPACK call (:func:`solve_spd`);
+    for the well-conditioned small matrices of a controller (an Euler-rate matrix away from
+    θ = ±90°, a damped Jacobian product)."""
+    a, b, c = A[0, 0], A[0, 1], A[0, 2]
+    d, e, f = A[1, 0], A[1, 1], A[1, 2]
+    g, h, i = A[2, 0], A[2, 1], A[2, 2]
+    co = jnp.array([[e * i - f * h, c * h - b * i, b * f - c * e],
+                    [f * g - d * i, a * i - c * g, c * d - a * f],
+                    [d * h - e * g, b * g - a * h, a * e - b * d]])
+    return co / (a * co[0, 0] + b * co[1, 0] + c * co[2, 0])
 
 
 #: Solvers of M ν̇ = Q − h in :func:`forward_dynamics`.
