@@ -72,6 +72,8 @@ TARGETS = {
     "run_bc_batch64_us_per_run_sample": (None, "µs", "lower"),
     "run_bc_vmap16_us_per_run_sample": (None, "µs", "lower"),
     "run_bc_single_trivial_plant_us_per_sample": (None, "µs", "lower"),
+    "run_wbc_single_us_per_sample": (None, "µs", "lower"),
+    "run_wbc_single_real_time_x": (None, "×", "higher"),
     "loop_rhs_us_per_eval": (None, "µs", "lower"),
     "loop_rhs_no_gripper_force_us_per_eval": (None, "µs", "lower"),
     "plant_rk4_single_us": (None, "µs", "lower"),
@@ -212,6 +214,10 @@ def child(out: Path, cli: bool) -> None:
         if key == "bc_vmap16":  # the vmapped program (what a batch was before lanes)
             t = _best(lambda c=compiled, a=args: c(*a))
             res["run_bc_vmap16_us_per_run_sample"] = t / (n * batch) * 1e6
+        if key == "wbc_single":
+            t = _best(lambda c=compiled, a=args: c(*a))
+            res["run_wbc_single_us_per_sample"] = t / n * 1e6
+            res["run_wbc_single_real_time_x"] = n * float(loop.ts) / t
     # batches the way users fly them: Loop.compile / Loop.run (in lanes where a single run is
     # one function, else the vmapped program), one program from a fresh jit cache
     for batch in (16, 64):
