@@ -62,10 +62,13 @@ SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 #: composite runs more than the bound. It was 300 kB, between a composite run and a batch of
 #: 2, when batches flew as one vmapped program (faster as kernels on both cores); since they
 #: fly in lanes (each run the single run's program, :meth:`~tandemarm.sim.closed_loop.Loop.run`)
-#: only single runs need to qualify, and at 300 kB the WBC's did not: it ran as kernels,
-#: 109-125 µs per sample against 89-91 µs as one function (scenario 2, 2 cores;
-#: docs/simulation.md, "Speed"). 1 MB leaves the WBC twice its size.
-SMALL_LOOP_BYTES = 1_000_000
+#: only single runs need to qualify, and at 300 kB the WBC's did not (nor could it, while its
+#: estimator's float64 9×9 products were Eigen calls: it is one function since they are
+#: elementwise, 123 → 21 µs per sample; docs/simulation.md, "Speed"). 700 kB leaves the WBC
+#: 1.5× its size and keeps a vmapped batch of 16 composite runs (taken where a run is not one
+#: function, e.g. two plant steps per sample) as kernels: at 1 MB part of it was hoisted onto
+#: one thread, 11.5 → 33 µs per run-sample (at 300, 500 and 700 kB: 11.5-11.7).
+SMALL_LOOP_BYTES = 700_000
 
 _ENV_SWITCH = "TANDEMARM_XLA_SMALL_LOOP"
 
