@@ -52,11 +52,17 @@ def test_option_set_after_jax_started_is_reported_not_in_effect():
     assert out[-1] == "False"
 
 
+def _entry(text: str) -> str:
+    """The ENTRY computation of a compiled HLO module's text."""
+    return text[text.index("\nENTRY"):]
+
+
 @pytest.mark.slow
-def test_single_run_is_one_function_batch_is_not_and_they_agree(params):
-    """A single run's loop compiles to one call (XLA's ``xla_cpu_small_call``), a batch of 8
-    to kernels; the same inputs give the same trajectory both ways (the two differ in how
-    XLA runs them and in the plant's exact linear solver, multibody.forward_dynamics)."""
+def test_single_run_is_one_function_and_a_vmapped_batch_agrees(params):
+    """A single run's loop compiles to one call (XLA's ``xla_cpu_small_call``); the same
+    inputs in a vmapped batch of 8 give the same trajectory (the vmapped program uses the
+    plant's other exact linear solver, multibody.forward_dynamics), and a batch flown in
+    lanes is the single run bit for bit."""
     import jax
     import jax.numpy as jnp
 
@@ -85,12 +91,15 @@ def test_single_run_is_one_function_batch_is_not_and_they_agree(params):
         call, leaves = prog
         return call.lower(*leaves).compile().as_text()
 
-    assert "xla_cpu_small_call" in compiled_text(bp, design.x_trim, exo, False)
+    single = _entry(compiled_text(bp, design.x_trim, exo, False))
+    assert "xla_cpu_small_call" in single and " while(" not in single
     nb = 8
     bpb = jax.tree.map(lambda a: jnp.stack([jnp.asarray(a)] * nb), bp)
     exob = {k: np.stack([v] * nb) for k, v in exo.items()}
     x0b = np.stack([design.x_trim] * nb)
-    assert "xla_cpu_small_call" not in compiled_text(bpb, x0b, exob, True)
+    # (whether XLA hoists the vmapped batch's loop too depends on its size against
+    # SMALL_LOOP_BYTES: at 700 kB this batch of 8 short runs' is, a batch of 16 of 60 s not;
+    # nothing relies on it since batches fly in lanes)
     a = loop.run(params, bp, design.x_trim, exo)
     # the vmapped program (kernels, the other solver): what a batch is where a single run is
     # not one function
@@ -115,11 +124,6 @@ def test_threads_from_the_environment_or_the_cores():
     for bad in ("0", "-2", "two", "1.5", "2000"):
         with pytest.raises(ValueError, match="TANDEMARM_THREADS"):
             xla.threads({"TANDEMARM_THREADS": bad})
-
-
-def _entry(text: str) -> str:
-    """The ENTRY computation of a compiled HLO module's text."""
-    return text[text.index("\nENTRY"):]
 
 
 @pytest.mark.heavy

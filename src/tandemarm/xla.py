@@ -11,8 +11,8 @@ whose one iteration touches fewer bytes than ``xla_cpu_small_while_loop_byte_thr
 (the ``SmallWhileLoopHoistingPass``); the kernels become plain function calls.
 
 :data:`SMALL_LOOP_BYTES` raises that threshold so that a single closed-loop run (one
-trajectory, the whole-body controller's included) qualifies; a vmapped batch of 8 composite
-runs does not. A batch (``--controller
+trajectory, the whole-body controller's included) qualifies (a vmapped batch may too, by its
+size: nothing relies on it). A batch (``--controller
 both``, the Monte Carlo campaigns, ``reproduce``) is flown in lanes
 (``sim.closed_loop.Loop.run``): each run by the single run's program, :func:`threads` of them
 at once. A program compiled as one function runs on the thread that calls it, so one thread
@@ -57,9 +57,9 @@ SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
 
 #: The bound tandemarm sets [bytes per loop iteration, by XLA's cost analysis]. Bisected on
 #: the closed loops (10 ms step): a composite run (``sim.composite_loop.composite_loop``)
-#: touches under 250 kB per sample, a batch of 2 of them between 350 and 450 kB, a
-#: whole-body controller's run (``control.wbc``) between 400 and 450 kB, a vmapped batch of 8
-#: composite runs more than the bound. It was 300 kB, between a composite run and a batch of
+#: touches under 250 kB per sample, a batch of 2 of them between 350 and 450 kB (then), a
+#: whole-body controller's run (``control.wbc``) between 400 and 450 kB (60 s; 3 s and 300 s
+#: runs qualify too). It was 300 kB, between a composite run and a batch of
 #: 2, when batches flew as one vmapped program (faster as kernels on both cores); since they
 #: fly in lanes (each run the single run's program, :meth:`~tandemarm.sim.closed_loop.Loop.run`)
 #: only single runs need to qualify, and at 300 kB the WBC's did not (nor could it, while its
