@@ -115,12 +115,12 @@ class EstState(NamedTuple):
     started: Array  # bool, a measurement has been taken
 
 
-
 def _mm(A: Array, B: Array) -> Array:
     """A B as elementwise products summed (no ``dot``): XLA:CPU computes a 9×9 ``dot`` of
     float64 by a call into Eigen, and a loop that holds one cannot be compiled as one
     function (``SmallWhileLoopHoistingPass``, :mod:`tandemarm.xla`); this form fuses."""
     return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
+
 
 def init() -> EstState:
     """Empty filter: the first measurement initialises it (:func:`step`)."""
